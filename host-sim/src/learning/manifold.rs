@@ -188,11 +188,12 @@ pub fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
 /// instead of `libm`'s.
 ///
 /// The same formula as `shared` (relative rotation `h·g⁻¹` flipped to `w ≥ 0`, full-angle
-/// world-frame rotation vector, the same small-angle series below 1e-4); only the arctangent
-/// comes from `std`, whose implementation is about twice as fast as the `libm` one that
-/// `shared` is pinned to for host/firmware bit-identity (which the f64 host EM does not need).
-/// It is the EM's innermost call; `tests::hot_log_is_shared_log` keeps it equal to `shared`'s
-/// to 1e-15.
+/// world-frame rotation vector `2·atan2(s, w)/s · v`); only the arctangent is evaluated
+/// differently. Up to 22.6° of relative rotation it is the series [`atan_over_t`] (the
+/// samples near a component: the EM's innermost call), beyond it `std`'s `atan2`, about
+/// twice as fast as the `libm` one that `shared` is pinned to for host/firmware
+/// bit-identity (which the f64 host EM does not need). `tests::hot_log_is_shared_log` keeps
+/// it equal to `shared`'s to 1e-15 over both ranges.
 #[inline]
 pub fn s3_log_hot(g: &[f64], h: &[f64]) -> [f64; 3] {
     // r = h · g*  (Hamilton product with the conjugate of the unit quaternion g).
@@ -209,12 +210,51 @@ pub fn s3_log_hot(g: &[f64], h: &[f64]) -> [f64; 3] {
         v = v.map(|c| -c);
     }
     let s = (v[0] * v[0] + v[1] * v[1] + v[2] * v[2]).sqrt();
-    let factor = if s < 1e-4 {
-        2.0 / w * (1.0 - s * s / (3.0 * w * w))
+    // 2·atan2(s, w)/s = (2/w)·atan(t)/t with t = s/w (w ≥ 0 here).
+    let factor = if s <= ATAN_SERIES_MAX_T * w {
+        let inv_w = 1.0 / w;
+        let t = s * inv_w;
+        2.0 * inv_w * atan_over_t(t * t)
     } else {
         2.0 * s.atan2(w) / s
     };
     v.map(|c| c * factor)
+}
+
+/// Up to this `t = tan(θ/2)` (relative rotations up to 2·atan(0.2) ≈ 22.6°, nearly every
+/// sample–component pair of the EM) [`s3_log_hot`] uses the series of [`atan_over_t`]
+/// instead of `atan2`.
+const ATAN_SERIES_MAX_T: f64 = 0.2;
+
+/// `atan(t)/t` for `z = t² ≤ 0.04`: the Maclaurin series `Σ (−1)ⁿ zⁿ/(2n+1)`, n = 0..11.
+///
+/// The first omitted term is below `0.04¹²/25 ≈ 7·10⁻¹⁹` (relative), so the result is exact
+/// to rounding (a few ulp, `tests::hot_log_is_shared_log`). Evaluated by Estrin's scheme
+/// (pairs in `z`, then in `z²`, then in `z⁴`): a dependency chain of four multiply–adds
+/// instead of twelve, and no division — about a third of the cost of `atan2` in the E-step.
+#[inline(always)]
+fn atan_over_t(z: f64) -> f64 {
+    const C: [f64; 12] = [
+        1.0,
+        -1.0 / 3.0,
+        1.0 / 5.0,
+        -1.0 / 7.0,
+        1.0 / 9.0,
+        -1.0 / 11.0,
+        1.0 / 13.0,
+        -1.0 / 15.0,
+        1.0 / 17.0,
+        -1.0 / 19.0,
+        1.0 / 21.0,
+        -1.0 / 23.0,
+    ];
+    let z2 = z * z;
+    let z4 = z2 * z2;
+    let p = |i: usize| C[i] + C[i + 1] * z;
+    let q0 = p(0) + p(2) * z2;
+    let q1 = p(4) + p(6) * z2;
+    let q2 = p(8) + p(10) * z2;
+    q0 + (q1 + q2 * z4) * z4
 }
 
 impl Manifold for TimePose {
@@ -330,6 +370,21 @@ mod tests {
             let got = s3_log_hot(&[g.w, g.i, g.j, g.k], &[h.w, h.i, h.j, h.k]);
             let err = (want - Vector3::from(got)).norm();
             assert!(err <= 1e-15 * (1.0 + want.norm()), "angle {angle}: {err:e}");
+        }
+    }
+
+    #[test]
+    fn series_arctangent_matches_std() {
+        // atan(t)/t over the whole series range, against std's correctly rounded-or-nearly
+        // atan; the series must be within a few ulp.
+        for i in 0..=20_000 {
+            let t = ATAN_SERIES_MAX_T * i as f64 / 20_000.0;
+            let want = if t == 0.0 { 1.0 } else { t.atan() / t };
+            let got = atan_over_t(t * t);
+            assert!(
+                (got - want).abs() <= 4.0 * f64::EPSILON * want,
+                "t = {t}: {got} vs {want}"
+            );
         }
     }
 
