@@ -91,3 +91,53 @@ fn roi_extraction_equals_full_image_extraction() {
     }
     assert!(total > 50, "{total}");
 }
+
+/// `rect_of_points` hands `imageproc` only the points extreme in their row and column: the rectangle must be
+/// bit-identical to `imageproc::geometry::min_area_rect` of all points, on every contour of
+/// rendered images (all thresholds, outer and hole borders) and on random point clouds.
+#[test]
+fn hull_candidates_keep_the_rectangle() {
+    use host_sim::perception::PerceptionConfig;
+    use host_sim::perception::detect::{RotatedRect, hull_candidates};
+    use host_sim::perception::eval::tcp_for_camera;
+    use imageproc::geometry::min_area_rect;
+    use imageproc::point::Point;
+    use rand::{Rng, SeedableRng};
+    let full = |pts: &[Point<i32>]| {
+        let c = min_area_rect(pts).map(|p| nalgebra::Vector2::new(p.x as f64, p.y as f64));
+        RotatedRect::from_corners(&c).ok()
+    };
+    let cfg = PerceptionConfig::default();
+    let th = cfg.detector.threshold_list().unwrap();
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(5);
+    let mut compared = 0;
+    for (x, y, h, yaw, tilt) in [
+        (0.55, 0.0, 0.20, 0.3, [0.0, 0.0]),
+        (0.53, 0.02, 0.09, 1.0, [0.03, -0.02]),
+        (0.60, -0.03, 0.30, -2.0, [0.0, 0.05]),
+    ] {
+        let x_ee = tcp_for_camera(&cfg, nalgebra::Vector3::new(x, y, 0.206 + h), yaw, tilt);
+        let (img, _) = host_sim::perception::render(&cfg.camera, &cfg.render, &x_ee, 0.0, &mut rng);
+        for &t in &th {
+            for c in find_contours_with_threshold::<i32>(&img, t) {
+                if c.points.len() < 3 {
+                    continue;
+                }
+                assert_eq!(rect_of_points(&c.points), full(&c.points), "threshold {t}");
+                compared += 1;
+            }
+        }
+    }
+    for n in [3usize, 4, 7, 20, 100, 500] {
+        for _ in 0..200 {
+            let pts: Vec<Point<i32>> = (0..n)
+                .map(|_| Point::new(rng.gen_range(-30..30), rng.gen_range(-12..12)))
+                .collect();
+            let reduced = hull_candidates(&pts);
+            assert!(reduced.len() <= pts.len());
+            assert_eq!(rect_of_points(&pts), full(&pts), "{pts:?}");
+            compared += 1;
+        }
+    }
+    assert!(compared > 1300, "{compared}");
+}

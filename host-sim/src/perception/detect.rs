@@ -425,13 +425,62 @@ fn plausible_rect(
 
 /// `imageproc`'s min-area rectangle of a point set as a [`RotatedRect`]; `None` when it is
 /// degenerate (fewer than three distinct hull points).
+///
+/// `imageproc`'s rectangle is its Graham-scan hull followed by rotating calipers; the hull is
+/// given only the points extreme in both their row and their column ([`hull_candidates`]),
+/// which leaves the hull — and so the rectangle — unchanged (a point between two others of
+/// its row or column is on their segment) and sorts a few dozen points instead of all
+/// contour points (`tests/perception_reference.rs`: `hull_candidates_keep_the_rectangle`, and
+/// `min_area_rect_matches_opencv` against OpenCV's `minAreaRect`).
 pub fn rect_of_points(points: &[Point<i32>]) -> Option<RotatedRect> {
     if points.len() < 3 {
         return None;
     }
-    let c = min_area_rect(points);
+    let c = min_area_rect(&hull_candidates(points));
     let v = c.map(|p| Vector2::new(p.x as f64, p.y as f64));
     RotatedRect::from_corners(&v).ok()
+}
+
+/// The points of `points` that are the leftmost or rightmost of their row **and** the lowest
+/// or highest of their column, without repeats, in row-major order: a superset of the
+/// vertices of the convex hull (a vertex with another point on each side of it in its row,
+/// or in its column, would lie on the segment between them).
+pub fn hull_candidates(points: &[Point<i32>]) -> Vec<Point<i32>> {
+    let Some(first) = points.first() else {
+        return Vec::new();
+    };
+    let (mut x0, mut x1, mut y0, mut y1) = (first.x, first.x, first.y, first.y);
+    for p in points {
+        x0 = x0.min(p.x);
+        x1 = x1.max(p.x);
+        y0 = y0.min(p.y);
+        y1 = y1.max(p.y);
+    }
+    let (cols, rows) = ((x1 - x0 + 1) as usize, (y1 - y0 + 1) as usize);
+    // Per row the x range, per column the y range.
+    let mut row = vec![(i32::MAX, i32::MIN); rows];
+    let mut col = vec![(i32::MAX, i32::MIN); cols];
+    for p in points {
+        let r = &mut row[(p.y - y0) as usize];
+        *r = (r.0.min(p.x), r.1.max(p.x));
+        let c = &mut col[(p.x - x0) as usize];
+        *c = (c.0.min(p.y), c.1.max(p.y));
+    }
+    let mut out = Vec::with_capacity(2 * rows);
+    for (r, &(a, b)) in row.iter().enumerate() {
+        if a > b {
+            continue; // no point on this row
+        }
+        let y = y0 + r as i32;
+        let pair = [a, b];
+        for &x in if a == b { &pair[..1] } else { &pair[..] } {
+            let (c0, c1) = col[(x - x0) as usize];
+            if y == c0 || y == c1 {
+                out.push(Point::new(x, y));
+            }
+        }
+    }
+    out
 }
 
 /// Rectangles of all thresholds (Alg. 1, lines 1–5), each threshold on the whole image.
@@ -459,7 +508,7 @@ pub fn extract_all_full(
 /// one blob of the lowest. [`foreground_regions`] finds the 8-connected groups of 16×16 tiles
 /// that hold foreground of `T_min` (one vectorised max per tile row, no per-pixel labels); a
 /// blob, being 8-connected, lies in one group's bounding box, so `T_min` is traced only in
-/// those boxes, and every higher threshold only in the bounding boxes of `T_min`'s blobs. Each
+/// those boxes (shrunk to the foreground they hold), and every higher threshold only in the bounding boxes of `T_min`'s blobs. Each
 /// box is traced with a one-pixel margin (so the blob's 8-neighbourhood is there and its
 /// border is the same as on the whole image); contours touching the margin belong to other
 /// blobs (found in their own boxes) and are skipped; a blob inside two boxes is kept once. The
@@ -487,9 +536,10 @@ pub fn extract_all(img: &GrayImage, thresholds: &[u8], cfg: &DetectorConfig) -> 
     let mut boxes: Vec<[u32; 4]> = Vec::new();
     for region in foreground_regions(img, t_min)
         .iter()
+        .filter_map(|b| tight_box(img, b, t_min))
         .filter(|b| big_enough(b))
     {
-        let Some(crop) = Crop::new(img, region) else {
+        let Some(crop) = Crop::new(img, &region) else {
             continue;
         };
         for pts in crop.outer_contours(t_min) {
@@ -592,6 +642,27 @@ impl Crop {
             })
             .collect()
     }
+}
+
+/// The bounding box of the pixels `> t` inside the box `b` (inclusive), `None` when there is
+/// none: [`foreground_regions`]' tile-aligned boxes shrunk to their foreground, so that
+/// `imageproc` scans fewer pixels for the same contours.
+fn tight_box(img: &GrayImage, b: &[u32; 4], t: u8) -> Option<[u32; 4]> {
+    let w = img.width() as usize;
+    let raw = img.as_raw();
+    let (mut x0, mut y0, mut x1, mut y1) = (u32::MAX, u32::MAX, 0, 0);
+    for y in b[1]..=b[3] {
+        let row = raw.get(y as usize * w + b[0] as usize..=y as usize * w + b[2] as usize)?;
+        let Some(first) = row.iter().position(|&v| v > t) else {
+            continue;
+        };
+        let last = row.iter().rposition(|&v| v > t).unwrap_or(first);
+        x0 = x0.min(b[0] + first as u32);
+        x1 = x1.max(b[0] + last as u32);
+        y0 = y0.min(y);
+        y1 = y1.max(y);
+    }
+    (x0 <= x1).then_some([x0, y0, x1, y1])
 }
 
 /// Side of the tiles of [`foreground_regions`] (px).
