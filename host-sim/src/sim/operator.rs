@@ -23,7 +23,9 @@
 //! still stuck retreat, re-estimate (halving their error) and try again.
 //!
 //! **Feeling the guidance.** A felt force larger than [`OperatorParams::f_trust`] makes the
-//! operator trust the guidance: their planned corrections shrink in proportion, so they let the
+//! operator trust the guidance — near the connector they intend any lateral force, farther
+//! away only its part that points towards that connector (a pull towards a neighbour is
+//! fought, not trusted): their planned corrections shrink in proportion, so they let the
 //! fixture finish the alignment instead of fighting it towards their own biased estimate. They
 //! also *yield* to it: laterally and in yaw their intent follows the handle where the guidance
 //! moved it, at the rate `trust / τ_yield` (a hand that gives way to a force it trusts, instead
@@ -438,13 +440,14 @@ impl Operator {
         if t >= self.next_plan && self.phase != Phase::Done {
             self.plan(t, &o.remote, rng);
         }
-        if matches!(self.phase, Phase::Align | Phase::Descend) {
+        // Where the operator sees their target, laterally, from the remote TCP (remote frame).
+        let c = self.estimated_contact().position - o.remote.position;
+        let c_lat = Vector3::new(c.x, c.y, 0.0);
+        let near_target = c_lat.norm() < self.p.yield_radius;
+        if matches!(self.phase, Phase::Align | Phase::Descend) && near_target {
             // They give way only where the guidance agrees with what they see: near the
             // connector they intend, not when it pulls towards a neighbour.
-            let c = self.estimated_contact().position - o.remote.position;
-            if (c.x * c.x + c.y * c.y).sqrt() < self.p.yield_radius {
-                self.yield_to_handle(t, &o.handle, dt);
-            }
+            self.yield_to_handle(t, &o.handle, dt);
         }
         // Intent with drift and tremor.
         let (mut intent, v) = self.sub.at(t);
@@ -464,9 +467,21 @@ impl Operator {
             k[j] * e[i] + d[j] * dv[i]
         });
         self.felt = -w;
-        // Trust grows with the felt lateral force (low-pass, ~0.3 s).
+        // Trust grows with the felt lateral force (low-pass, ~0.3 s) — with the part of it
+        // that agrees with what the operator sees: near their target any lateral guidance
+        // (they cannot tell sub-millimetre directions by eye), farther away only guidance
+        // towards the target. A pull towards a neighbour (the trajectory fixture's lead, a
+        // neighbour's vision expert) is fought with full corrections, not trusted.
         let f_lat = (w[0] * w[0] + w[1] * w[1]).sqrt();
-        let target_trust = (f_lat / self.p.f_trust).min(0.9);
+        let f_agree = if near_target {
+            f_lat
+        } else {
+            // The felt force (what the device pushes) in the remote frame, along the
+            // direction to the target.
+            let felt_remote = self.reg.orientation * Vector3::new(-w[0], -w[1], -w[2]);
+            felt_remote.dot(&c_lat.normalize()).max(0.0)
+        };
+        let target_trust = (f_agree / self.p.f_trust).min(0.9);
         self.trust += (target_trust - self.trust) * (dt / 0.3).min(1.0);
         w
     }
