@@ -23,15 +23,15 @@
 //! still stuck retreat, re-estimate (halving their error) and try again.
 //!
 //! **Feeling the guidance.** A felt force larger than [`OperatorParams::f_trust`] makes the
-//! operator trust the guidance — near the connector they intend any lateral force, farther
-//! away only its part that points towards that connector (a pull towards a neighbour is
-//! fought, not trusted): their planned corrections shrink in proportion, so they let the
+//! operator trust the guidance (its part that agrees with what they see, below): their
+//! planned corrections shrink in proportion, so they let the
 //! fixture finish the alignment instead of fighting it towards their own biased estimate. They
 //! also *yield* to it: laterally and in yaw their intent follows the handle where the guidance
 //! moved it, at the rate `trust / τ_yield` (a hand that gives way to a force it trusts, instead
-//! of a spring anchored at the operator's own estimate) — but only within
-//! [`OperatorParams::yield_radius`] of the connector they intend: guidance towards a neighbour
-//! is resisted.
+//! of a spring anchored at the operator's own estimate) — but only to guidance that agrees
+//! with what they see: within [`OperatorParams::yield_radius`] of the connector they intend
+//! any lateral force, farther away only one with a component towards it. Guidance towards a
+//! neighbour is resisted with full corrections.
 //!
 //! Everything random comes from the caller's seeded RNG: a trial is reproducible.
 
@@ -440,13 +440,22 @@ impl Operator {
         if t >= self.next_plan && self.phase != Phase::Done {
             self.plan(t, &o.remote, rng);
         }
-        // Where the operator sees their target, laterally, from the remote TCP (remote frame).
+        // Where the operator sees their target, laterally, from the remote TCP (remote frame),
+        // and how much of the guidance they felt last tick points there: near the target any
+        // lateral guidance agrees (they cannot tell sub-millimetre directions by eye), farther
+        // away only the part of it towards the target. A pull towards a neighbour (the
+        // trajectory fixture's lead, a neighbour's vision expert) is fought, not trusted.
         let c = self.estimated_contact().position - o.remote.position;
         let c_lat = Vector3::new(c.x, c.y, 0.0);
-        let near_target = c_lat.norm() < self.p.yield_radius;
-        if matches!(self.phase, Phase::Align | Phase::Descend) && near_target {
-            // They give way only where the guidance agrees with what they see: near the
-            // connector they intend, not when it pulls towards a neighbour.
+        let felt = self.reg.orientation * Vector3::new(self.felt[0], self.felt[1], self.felt[2]);
+        let f_lat = (felt.x * felt.x + felt.y * felt.y).sqrt();
+        let f_agree = if c_lat.norm() < self.p.yield_radius {
+            f_lat
+        } else {
+            felt.dot(&c_lat.normalize()).max(0.0)
+        };
+        if matches!(self.phase, Phase::Align | Phase::Descend) && f_agree > 0.0 {
+            // They give way only to guidance that agrees with what they see.
             self.yield_to_handle(t, &o.handle, dt);
         }
         // Intent with drift and tremor.
@@ -467,20 +476,7 @@ impl Operator {
             k[j] * e[i] + d[j] * dv[i]
         });
         self.felt = -w;
-        // Trust grows with the felt lateral force (low-pass, ~0.3 s) — with the part of it
-        // that agrees with what the operator sees: near their target any lateral guidance
-        // (they cannot tell sub-millimetre directions by eye), farther away only guidance
-        // towards the target. A pull towards a neighbour (the trajectory fixture's lead, a
-        // neighbour's vision expert) is fought with full corrections, not trusted.
-        let f_lat = (w[0] * w[0] + w[1] * w[1]).sqrt();
-        let f_agree = if near_target {
-            f_lat
-        } else {
-            // The felt force (what the device pushes) in the remote frame, along the
-            // direction to the target.
-            let felt_remote = self.reg.orientation * Vector3::new(-w[0], -w[1], -w[2]);
-            felt_remote.dot(&c_lat.normalize()).max(0.0)
-        };
+        // Trust grows with the agreeing part of the felt lateral force (low-pass, ~0.3 s).
         let target_trust = (f_agree / self.p.f_trust).min(0.9);
         self.trust += (target_trust - self.trust) * (dt / 0.3).min(1.0);
         w
@@ -673,6 +669,63 @@ mod tests {
         assert!(max_speed > 0.05 && max_speed < 1.0, "{max_speed}");
         // A blocked descent leads to retries (the floor never lets it insert).
         assert!(op.attempts() > 1);
+    }
+
+    /// A guidance force towards a neighbour (the trajectory fixture's pull towards E) is not
+    /// trusted: the operator keeps correcting towards F and descends there, instead of
+    /// shrinking their corrections and descending where the pull holds them (the
+    /// earlier model, which trusted any felt force and yielded only within 4 mm of F,
+    /// descended 5 mm from F here).
+    #[test]
+    fn guidance_towards_a_neighbour_is_fought() {
+        let f = cubesat::connector('F').unwrap();
+        let e = cubesat::connector('E').unwrap();
+        for seed in 0..8 {
+            let mut rng = ChaCha8Rng::seed_from_u64(seed);
+            let p = OperatorParams {
+                p_follow_trajectory: 0.0,
+                ..OperatorParams::default()
+            };
+            let mut handle = cubesat::start_pose();
+            let mut op = Operator::new(p, Pose::identity(), f, Some(e), handle, &mut rng);
+            let dt = 1e-3;
+            let mut v = Vector6::zeros();
+            let mut at_descent = None;
+            for k in 0..20_000 {
+                let o = Observation {
+                    t: k as f64 * dt,
+                    remote: handle,
+                    handle,
+                    handle_twist: v,
+                    inserted: false,
+                };
+                let w = op.step(&o, dt, &mut rng);
+                if at_descent.is_none() && op.phase() == Phase::Descend {
+                    at_descent = Some(handle.position);
+                }
+                // The multimodal field of the seed 1009 trace, laterally: farther than 10 mm
+                // from F the trajectory's 6 N pull towards E; within 10 mm F's vision expert,
+                // a 600 N/m spring towards F.
+                let mut to_f = f.contact().position - handle.position;
+                to_f.z = 0.0;
+                let pull = if to_f.norm() > 0.01 {
+                    let mut to_e = e.contact().position - handle.position;
+                    to_e.z = 0.0;
+                    to_e.normalize() * 6.0
+                } else {
+                    to_f * 600.0
+                };
+                let mut load = w;
+                load[0] += pull.x;
+                load[1] += pull.y;
+                v += (load - v * 10.0) * (dt / 2.0);
+                handle = handle.exp(&(v * dt));
+                handle.position.z = handle.position.z.max(f.contact().position.z - 1e-3);
+            }
+            let at = at_descent.expect("descended");
+            let lat = (at.xy() - f.contact().position.xy()).norm();
+            assert!(lat < 4e-3, "seed {seed}: descended {lat} m from F");
+        }
     }
 
     #[test]
