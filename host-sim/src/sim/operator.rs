@@ -601,6 +601,39 @@ mod tests {
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
+    /// Runs `op` on a handle that is also the remote TCP (identity registration) for `ticks`
+    /// of 1 ms: a quasi-static 2 kg-ish handle with light damping, pushed by the hand and by
+    /// `field(op, handle, twist)` (a force, N), stopped at connector F's top like a jam would
+    /// (kinematic floor 1 mm below the contact).
+    fn drive(
+        op: &mut Operator,
+        handle: &mut Pose<f64>,
+        ticks: usize,
+        rng: &mut ChaCha8Rng,
+        mut field: impl FnMut(&Operator, &Pose<f64>, &Vector6<f64>) -> Vector3<f64>,
+    ) {
+        let dt = 1e-3;
+        let floor = cubesat::connector('F').unwrap().contact().position.z - 1e-3;
+        let mut v = Vector6::zeros();
+        for k in 0..ticks {
+            let o = Observation {
+                t: k as f64 * dt,
+                remote: *handle,
+                handle: *handle,
+                handle_twist: v,
+                inserted: false,
+            };
+            let mut load = op.step(&o, dt, rng);
+            let f = field(op, handle, &v);
+            load[0] += f.x;
+            load[1] += f.y;
+            load[2] += f.z;
+            v += (load - v * 10.0) * (dt / 2.0);
+            *handle = handle.exp(&(v * dt));
+            handle.position.z = handle.position.z.max(floor);
+        }
+    }
+
     #[test]
     fn minimum_jerk_profile() {
         let s = Submovement {
@@ -634,27 +667,13 @@ mod tests {
         let mut handle = cubesat::start_pose();
         let mut op = Operator::new(p, Pose::identity(), f, Some(e), handle, &mut rng);
         assert_eq!(op.heading(), 'E');
-        let dt = 1e-3;
-        let mut v = Vector6::zeros();
         let mut min_z = f64::INFINITY;
         let mut max_speed: f64 = 0.0;
-        for k in 0..30_000 {
-            let o = Observation {
-                t: k as f64 * dt,
-                remote: handle,
-                handle,
-                handle_twist: v,
-                inserted: false,
-            };
-            let w = op.step(&o, dt, &mut rng);
-            // Quasi-static handle with a 2 kg-ish mass and light damping.
-            v += (w - v * 10.0) * (dt / 2.0);
-            handle = handle.exp(&(v * dt));
-            // Stop at the connector top like a jam would (kinematic floor).
-            handle.position.z = handle.position.z.max(f.contact().position.z - 1e-3);
-            min_z = min_z.min(handle.position.z);
+        drive(&mut op, &mut handle, 30_000, &mut rng, |_, h, v| {
+            min_z = min_z.min(h.position.z);
             max_speed = max_speed.max(v.fixed_rows::<3>(0).norm());
-        }
+            Vector3::zeros()
+        });
         assert_eq!(op.heading(), 'F', "changed their mind");
         assert!(op.events().iter().any(|e| matches!(
             e.what,
@@ -688,40 +707,24 @@ mod tests {
             };
             let mut handle = cubesat::start_pose();
             let mut op = Operator::new(p, Pose::identity(), f, Some(e), handle, &mut rng);
-            let dt = 1e-3;
-            let mut v = Vector6::zeros();
             let mut at_descent = None;
-            for k in 0..20_000 {
-                let o = Observation {
-                    t: k as f64 * dt,
-                    remote: handle,
-                    handle,
-                    handle_twist: v,
-                    inserted: false,
-                };
-                let w = op.step(&o, dt, &mut rng);
+            drive(&mut op, &mut handle, 20_000, &mut rng, |op, h, _| {
                 if at_descent.is_none() && op.phase() == Phase::Descend {
-                    at_descent = Some(handle.position);
+                    at_descent = Some(h.position);
                 }
                 // The multimodal field of the seed 1009 trace, laterally: farther than 10 mm
                 // from F the trajectory's 6 N pull towards E; within 10 mm F's vision expert,
                 // a 600 N/m spring towards F.
-                let mut to_f = f.contact().position - handle.position;
+                let mut to_f = f.contact().position - h.position;
                 to_f.z = 0.0;
-                let pull = if to_f.norm() > 0.01 {
-                    let mut to_e = e.contact().position - handle.position;
+                if to_f.norm() > 0.01 {
+                    let mut to_e = e.contact().position - h.position;
                     to_e.z = 0.0;
                     to_e.normalize() * 6.0
                 } else {
                     to_f * 600.0
-                };
-                let mut load = w;
-                load[0] += pull.x;
-                load[1] += pull.y;
-                v += (load - v * 10.0) * (dt / 2.0);
-                handle = handle.exp(&(v * dt));
-                handle.position.z = handle.position.z.max(f.contact().position.z - 1e-3);
-            }
+                }
+            });
             let at = at_descent.expect("descended");
             let lat = (at.xy() - f.contact().position.xy()).norm();
             assert!(lat < 4e-3, "seed {seed}: descended {lat} m from F");
