@@ -702,17 +702,13 @@ fn run_trial(
     let mut aborted: Option<String> = None;
     let mut ticks = 0u64;
     for k in 1..=max_ticks {
-        if stop.load(Ordering::Relaxed) {
-            aborted = Some("interrupted (SIGINT/SIGTERM)".into());
-            break;
-        }
-        if let Some(s) = fw.as_mut().and_then(Firmware::exited) {
-            aborted = Some(format!("firmware exited during the trial: {s}"));
-            break;
-        }
-        let t = k as f64 * period;
-        let t_us = (t * 1e6).round() as u64;
-        link.set_clock(t_us);
+        let (t, t_us) = match link.begin_tick(&stop, &mut fw, k, period) {
+            Ok(tick) => tick,
+            Err(why) => {
+                aborted = Some(why);
+                break;
+            }
+        };
         ticks = k;
         if ro.mode != Mode::Lockstep {
             bail!("the pick-place scenario runs in lockstep only");

@@ -448,6 +448,29 @@ impl Link {
         self.clock_us.store(us, Ordering::Relaxed);
     }
 
+    /// How a lockstep tick starts in both trial loops (the CubeSat one here and
+    /// `pick_place`'s): a Ctrl-C or a firmware that has exited ends the trial, with the reason
+    /// for the report's `aborted`; otherwise the bus clock moves to tick `k` and the tick's
+    /// time is returned as `(seconds, microseconds)`.
+    pub(crate) fn begin_tick(
+        &self,
+        stop: &AtomicBool,
+        fw: &mut Option<Firmware>,
+        k: u64,
+        period: f64,
+    ) -> Result<(f64, u64), String> {
+        if stop.load(Ordering::Relaxed) {
+            return Err("interrupted (SIGINT/SIGTERM)".into());
+        }
+        if let Some(s) = fw.as_mut().and_then(Firmware::exited) {
+            return Err(format!("firmware exited during the trial: {s}"));
+        }
+        let t = k as f64 * period;
+        let t_us = (t * 1e6).round() as u64;
+        self.set_clock(t_us);
+        Ok((t, t_us))
+    }
+
     pub(crate) fn send(&mut self, msg: &Message) -> anyhow::Result<()> {
         let mut frames: Vec<Frame> = Vec::new();
         self.enc
@@ -900,17 +923,13 @@ fn run_trial(
     let mut vision = opts.vision_source.take();
 
     for k in 1..=max_ticks {
-        if stop.load(Ordering::Relaxed) {
-            aborted = Some("interrupted (SIGINT/SIGTERM)".into());
-            break;
-        }
-        if let Some(s) = fw.as_mut().and_then(Firmware::exited) {
-            aborted = Some(format!("firmware exited during the trial: {s}"));
-            break;
-        }
-        let t = k as f64 * period;
-        let t_us = (t * 1e6).round() as u64;
-        link.set_clock(t_us);
+        let (t, t_us) = match link.begin_tick(&stop, &mut fw, k, period) {
+            Ok(tick) => tick,
+            Err(why) => {
+                aborted = Some(why);
+                break;
+            }
+        };
         ticks = k;
         let (x_remote, _) = remote.tcp();
 
