@@ -504,17 +504,17 @@ pub fn extract_all_full(
 /// Rectangles of all thresholds (Alg. 1, lines 1–5), with the same result as
 /// [`extract_all_full`] but no threshold traced on the whole frame.
 ///
-/// Why it is exact: `I > T` implies `I > T_min`, so every blob of any threshold lies inside
-/// one blob of the lowest. [`foreground_regions`] finds the 8-connected groups of 16×16 tiles
-/// that hold foreground of `T_min` (one vectorised max per tile row, no per-pixel labels); a
-/// blob, being 8-connected, lies in one group's bounding box, so `T_min` is traced only in
-/// those boxes (shrunk to the foreground they hold), and every higher threshold only in the bounding boxes of `T_min`'s blobs. Each
-/// box is traced with a one-pixel margin (so the blob's 8-neighbourhood is there and its
-/// border is the same as on the whole image); contours touching the margin belong to other
+/// Why it is exact: `I > T` implies `I > T_min`, so every blob of any threshold lies inside one
+/// blob of the lowest. [`foreground_regions`] finds the 8-connected groups of 16×16 tiles that hold
+/// foreground of `T_min` (one vectorised max per tile row, no per-pixel labels); a blob, being
+/// 8-connected, lies in one group's bounding box, so `T_min` is traced only in those boxes (shrunk
+/// to the foreground they hold), and every higher threshold only in the bounding boxes of `T_min`'s
+/// blobs. Each box is traced with a one-pixel margin (so the blob's 8-neighbourhood is there and
+/// its border is the same as on the whole image); contours touching the margin belong to other
 /// blobs (found in their own boxes) and are skipped; a blob inside two boxes is kept once. The
-/// rectangles of each threshold are ordered by their contour's first pixel in raster order,
-/// the order of a full-frame trace. Most of the frame is board, below every threshold: not
-/// tracing it is what keeps Alg. 1 within the 2 ms budget.
+/// rectangles of each threshold are ordered by their contour's first pixel in raster order, the
+/// order of a full-frame trace. Most of the frame is board, below every threshold: not tracing it
+/// is what keeps Alg. 1 within the 2 ms budget.
 pub fn extract_all(img: &GrayImage, thresholds: &[u8], cfg: &DetectorConfig) -> Vec<ThresholdRect> {
     let mut sorted = thresholds.to_vec();
     sorted.sort_unstable();
