@@ -4,7 +4,7 @@
 //! Each demonstration is a human operator bringing the subsystem from around
 //! [`start_pose`] to the **insertion region above the damaged connector E** (the
 //! demonstrations were recorded before the damage, which is why the trajectory fixture leads
-//! there). As in the hand-tuned multi-modal fixture of that earlier study (seed 000 ref. [3]),
+//! there). As in the hand-tuned multi-modal fixture of that earlier study (seed 000 ref. \[3\]),
 //! the recording covers the approach, the part a position-based fixture guides; it stops at
 //! the hand-over to the vision fixture, 10–20 mm above the connector, where each operator
 //! lined up in their own way (N(0, 4 mm) laterally). The fine insertion is not in the data:

@@ -189,7 +189,7 @@ pub fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
 ///
 /// The same formula as `shared` (relative rotation `h·g⁻¹` flipped to `w ≥ 0`, full-angle
 /// world-frame rotation vector `2·atan2(s, w)/s · v`); only the arctangent is evaluated
-/// differently. Up to 22.6° of relative rotation it is the series [`atan_over_t`] (the
+/// differently. Up to 22.6° of relative rotation it is the series `atan_over_t` (the
 /// samples near a component: the EM's innermost call), beyond it `std`'s `atan2`, about
 /// twice as fast as the `libm` one that `shared` is pinned to for host/firmware
 /// bit-identity (which the f64 host EM does not need). `tests::hot_log_is_shared_log` keeps
