@@ -25,6 +25,10 @@ use crate::{MathError, Pose, Real, Tangent};
 /// Dimension of the tangent space of R³×S³ (the `d` of eq. (4)).
 pub const DIM: usize = 6;
 
+/// `ln(2π)`, the normalising constant of every Gaussian density here (`f64::ln` is not
+/// available in `core`, so it is written out).
+pub const LN_2PI: f64 = 1.837_877_066_409_345_5;
+
 /// A Gaussian on R³×S³: mean pose and covariance in the mean's tangent space.
 #[derive(Debug, Clone, Copy)]
 pub struct Gaussian<T: Real> {
@@ -157,8 +161,6 @@ impl<T: Real> Gaussian<T> {
     /// `−½ (d ln 2π + ln|Σ| + log_μ(x)ᵀ Σ⁻¹ log_μ(x))`, `d = 6`.
     pub fn log_density(&self, x: &Pose<T>) -> T {
         let d = T::lit(DIM as f64);
-        // ln(2π), written out: `f64::ln` is not available in core.
-        let ln_2pi = T::lit(1.837_877_066_409_345_5);
-        -(d * ln_2pi + self.log_det() + self.mahalanobis_sq(x)) * T::lit(0.5)
+        -(d * T::lit(LN_2PI) + self.log_det() + self.mahalanobis_sq(x)) * T::lit(0.5)
     }
 }

@@ -10,6 +10,7 @@
 //! | [`messages`] | the typed messages and their flag bits |
 //! | [`layout`] | fixed little-endian byte layouts of the cyclic (DBC-described) messages |
 //! | [`codec`] | message ⇄ frames: single frames, fragmentation, the [`codec::Reassembler`] |
+//! | [`cov`] | covariances as row-major upper triangles (6×6 and 3×3) |
 //! | [`table`] | trajectory and guide tables: sample types and their byte encoding |
 //! | [`budget`] | CAN FD frame bit times and the per-bus load of the deployment (bus A, bus B) and of the lockstep simulation |
 //!
@@ -38,6 +39,7 @@
 
 pub mod budget;
 pub mod codec;
+pub mod cov;
 pub mod ids;
 pub mod layout;
 pub mod messages;
