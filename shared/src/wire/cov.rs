@@ -20,8 +20,8 @@ pub fn pack6<T: Real>(m: &Matrix6<T>) -> [f32; COV_UPPER_LEN] {
     let mut it = out.iter_mut();
     for i in 0..6 {
         for j in i..6 {
-            if let Some(o) = it.next() {
-                *o = to_wire(m[(i, j)]);
+            if let (Some(o), Some(&v)) = (it.next(), m.get((i, j))) {
+                *o = to_wire(v);
             }
         }
     }
@@ -36,8 +36,12 @@ pub fn unpack6<T: Real>(u: &[f32; COV_UPPER_LEN]) -> Matrix6<T> {
         for j in i..6 {
             if let Some(&v) = it.next() {
                 let v = T::lit(f64::from(v));
-                m[(i, j)] = v;
-                m[(j, i)] = v;
+                if let Some(x) = m.get_mut((i, j)) {
+                    *x = v;
+                }
+                if let Some(x) = m.get_mut((j, i)) {
+                    *x = v;
+                }
             }
         }
     }
@@ -47,14 +51,7 @@ pub fn unpack6<T: Real>(u: &[f32; COV_UPPER_LEN]) -> Matrix6<T> {
 /// The row-major upper triangle of a symmetric 3×3 matrix (`Σ[0,0], Σ[0,1], Σ[0,2], Σ[1,1],
 /// Σ[1,2], Σ[2,2]`).
 pub fn pack3<T: Real>(m: &Matrix3<T>) -> [f32; COV3_UPPER_LEN] {
-    [
-        to_wire(m[(0, 0)]),
-        to_wire(m[(0, 1)]),
-        to_wire(m[(0, 2)]),
-        to_wire(m[(1, 1)]),
-        to_wire(m[(1, 2)]),
-        to_wire(m[(2, 2)]),
-    ]
+    [m.m11, m.m12, m.m13, m.m22, m.m23, m.m33].map(to_wire)
 }
 
 /// The symmetric 3×3 matrix of a [`pack3`] triangle.
