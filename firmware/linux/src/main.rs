@@ -28,7 +28,6 @@ use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
 use firmware::node::{Event, Node};
 use firmware::{Config, Controller};
-use serde::Serialize;
 use shared::bus::CanBus;
 use shared::bus::fault::{FaultConfig, FaultInjector, Probability};
 use shared::frame::Frame;
@@ -36,9 +35,9 @@ use shared::kinematics::ArmModel;
 use shared_host::BoxedBus;
 use shared_host::any::BusSpec;
 use shared_host::candump::LoggingBus;
+use shared_host::timing::{ControllerFigures, NodeFigures, TimingReport};
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum, Serialize)]
-#[serde(rename_all = "lowercase")]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mode {
     /// Fixed-rate loop on the machine's clock.
     Realtime,
@@ -120,47 +119,6 @@ impl<B: CanBus> CanBus for IoBus<B> {
 }
 
 type DynBus = BoxedBus<io::Error>;
-
-#[derive(Debug, Serialize)]
-struct Report {
-    mode: Mode,
-    bus: String,
-    rate_hz: f64,
-    ticks: u64,
-    duration_s: f64,
-    exit_reason: String,
-    realtime: Option<rt::RtReport>,
-    compute_us: timing::Summary,
-    wake_latency_us: Option<timing::Summary>,
-    deadline_misses: u64,
-    frames_rx: u32,
-    frames_tx: u32,
-    tx_errors: u64,
-    frame_errors: u32,
-    wire: shared::wire::WireCounters,
-    node: NodeFigures,
-    controller: ControllerFigures,
-}
-
-#[derive(Debug, Serialize)]
-struct NodeFigures {
-    vision_frames: u32,
-    vision_frames_dropped: u32,
-    uploads_ok: u32,
-    uploads_rejected: u32,
-    ignored: u32,
-    overruns: u32,
-    config_version: u16,
-}
-
-#[derive(Debug, Serialize)]
-struct ControllerFigures {
-    experts_invalid: u32,
-    experts_full: u32,
-    joints_invalid: u32,
-    nonfinite: u32,
-    safe_entries: u32,
-}
 
 struct Loop {
     node: Node,
@@ -307,8 +265,12 @@ fn run() -> anyhow::Result<()> {
     let nc = *lp.node.counters();
     let cc = *lp.node.controller().counters();
     let wire = *lp.node.wire_counters();
-    let report = Report {
-        mode: a.mode,
+    let report = TimingReport {
+        mode: match a.mode {
+            Mode::Realtime => "realtime",
+            Mode::Lockstep => "lockstep",
+        }
+        .into(),
         bus: spec.to_string(),
         rate_hz: a.rate,
         ticks: lp.ticks,
@@ -355,8 +317,9 @@ fn run() -> anyhow::Result<()> {
         report.compute_us.max
     );
     if let Some(p) = &a.timing_out {
-        let f = File::create(p).with_context(|| format!("creating {}", p.display()))?;
-        serde_json::to_writer_pretty(f, &report).context("writing timing report")?;
+        report
+            .write(p)
+            .with_context(|| format!("writing the timing report {}", p.display()))?;
     }
     Ok(())
 }

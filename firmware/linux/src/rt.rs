@@ -1,22 +1,8 @@
 //! What real-time treatment the machine grants: SCHED_FIFO, locked memory, CPU pinning.
 //! Each is attempted and its outcome reported in plain words; none is required.
 
-use serde::Serialize;
 
-/// Outcome of the real-time setup.
-#[derive(Debug, Clone, Serialize)]
-pub struct RtReport {
-    /// SCHED_FIFO granted (priority in `fifo_priority`).
-    pub sched_fifo: bool,
-    /// The SCHED_FIFO priority asked for.
-    pub fifo_priority: i32,
-    /// All current and future memory locked (no page faults in the loop).
-    pub mlockall: bool,
-    /// The CPU the loop is pinned to, if pinning succeeded.
-    pub cpu: Option<usize>,
-    /// Human-readable notes for what was refused.
-    pub notes: Vec<String>,
-}
+pub use shared_host::timing::RtReport;
 
 fn errno_text() -> String {
     std::io::Error::last_os_error().to_string()

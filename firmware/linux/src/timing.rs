@@ -1,7 +1,7 @@
 //! Fixed-memory timing statistics: a 1 µs-resolution histogram, so recording a sample in the
 //! loop never allocates, and percentiles are exact to the microsecond up to [`MAX_US`].
 
-use serde::Serialize;
+use shared_host::timing::Summary;
 
 /// Largest value held at full resolution (µs); larger samples land in the overflow bucket
 /// (their exact maximum is still kept).
@@ -14,23 +14,6 @@ pub struct Histogram {
     count: u64,
     sum: f64,
     max: f64,
-}
-
-/// Summary figures in microseconds.
-#[derive(Debug, Clone, Copy, Serialize, Default)]
-pub struct Summary {
-    /// Samples recorded.
-    pub count: u64,
-    /// Mean.
-    pub mean: f64,
-    /// Median.
-    pub p50: f64,
-    /// 99th percentile.
-    pub p99: f64,
-    /// 99.9th percentile.
-    pub p999: f64,
-    /// Largest sample (exact).
-    pub max: f64,
 }
 
 impl Default for Histogram {

@@ -11,6 +11,8 @@
 //! | [`userspace`] | the default bus: vcan-like broadcast between processes over Unix datagram sockets |
 //! | [`socketcan`] | CAN FD raw socket on a real or `vcan` interface |
 //! | [`any`] | [`any::BusSpec`] / [`any::AnyBus`]: one of the above chosen at run time |
+//! | [`harness`] | a protocol [`harness::Peer`], the firmware as a child process, uploads |
+//! | [`timing`] | the typed timing report `vf-firmware` writes |
 //! | [`BoxedBus`] | a type-erased bus, so wrappers can be stacked behind one object type |
 
 #![cfg(target_os = "linux")]
@@ -20,7 +22,9 @@ use shared::frame::Frame;
 
 pub mod any;
 pub mod candump;
+pub mod harness;
 pub mod socketcan;
+pub mod timing;
 pub mod userspace;
 
 /// A boxed, type-erased bus. `shared` cannot implement [`CanBus`] for `Box` (it has no

@@ -157,7 +157,7 @@ impl core::error::Error for WireError {}
 
 /// Counts of accepted frames and of every [`WireError`] kind, kept by the decoder
 /// ([`Reassembler`]). Counters wrap (u32), so a long-running node never overflows.
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 #[allow(missing_docs)]
 pub struct WireCounters {
     /// Frames accepted (single frames and fragments).

@@ -1,0 +1,203 @@
+//! A table or configuration upload (`TableBegin`, chunks, `TableCommit`) and its answer, with
+//! one timeout and resend policy for every host program.
+//!
+//! The whole upload is sent again every [`UploadPolicy::resend`] until the firmware answers:
+//! on SocketCAN nobody can tell whether a just-started firmware has opened its socket yet
+//! (frames before that are lost), and on a lossy bus a lost chunk costs one resend, not the
+//! run. Resending the same version is harmless: the receiver restarts on every `TableBegin`.
+
+use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use shared::config::Config;
+use shared::wire::WireError;
+use shared::wire::messages::{Message, NackReason, TableKind};
+use shared::wire::table;
+
+use super::peer::{Peer, PeerError, RecvTimeout};
+
+/// When to resend and when to give up.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct UploadPolicy {
+    /// Give up after this long without an answer.
+    pub timeout: Duration,
+    /// Send the whole upload again after this long without an answer.
+    pub resend: Duration,
+    /// Pause between two messages of one attempt (a firmware that polls its bus drains its
+    /// receive queue between polls; zero for a bus with deep queues).
+    pub pace: Duration,
+}
+
+impl Default for UploadPolicy {
+    fn default() -> Self {
+        Self {
+            timeout: Duration::from_secs(15),
+            resend: Duration::from_secs(1),
+            pace: Duration::ZERO,
+        }
+    }
+}
+
+/// What an acknowledged upload cost.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct UploadStats {
+    /// Attempts sent (1 when the first was answered).
+    pub attempts: u32,
+    /// Frames of the attempts that got no answer: the firmware may have missed some or all
+    /// of them, so exact frame accounting allows for them.
+    pub unanswered_frames: u64,
+}
+
+/// Why an upload did not end in an ack.
+#[derive(Debug)]
+pub enum UploadError<E> {
+    /// The bytes cannot be uploaded as this kind (too long, invalid kind).
+    Prepare(TableKind, WireError),
+    /// The firmware answered with a nack.
+    Rejected {
+        /// Table.
+        kind: TableKind,
+        /// Version.
+        version: u16,
+        /// The firmware's reason.
+        reason: NackReason,
+    },
+    /// No answer within the policy's timeout.
+    Timeout {
+        /// Table.
+        kind: TableKind,
+        /// Version.
+        version: u16,
+        /// Attempts sent.
+        attempts: u32,
+        /// The timeout.
+        timeout: Duration,
+    },
+    /// The stop flag was set (Ctrl-C).
+    Stopped,
+    /// The bus failed.
+    Peer(PeerError<E>),
+}
+
+impl<E: fmt::Display> fmt::Display for UploadError<E> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            UploadError::Prepare(k, e) => write!(f, "preparing the {k:?} upload: {e}"),
+            UploadError::Rejected {
+                kind,
+                version,
+                reason,
+            } => write!(
+                f,
+                "firmware rejected the {kind:?} upload v{version}: {reason:?}"
+            ),
+            UploadError::Timeout {
+                kind,
+                version,
+                attempts,
+                timeout,
+            } => write!(
+                f,
+                "no answer to the {kind:?} upload v{version} within {timeout:?} ({attempts} attempts)"
+            ),
+            UploadError::Stopped => write!(f, "upload interrupted"),
+            UploadError::Peer(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl<E: std::error::Error + 'static> std::error::Error for UploadError<E> {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            UploadError::Prepare(_, e) => Some(e),
+            UploadError::Peer(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
+impl<E> From<PeerError<E>> for UploadError<E> {
+    fn from(e: PeerError<E>) -> Self {
+        UploadError::Peer(e)
+    }
+}
+
+/// The bytes of a configuration upload (`TableKind::Config`).
+///
+/// # Errors
+/// The configuration does not validate, or does not encode.
+pub fn encode_config(cfg: &Config) -> Result<Vec<u8>, WireError> {
+    let mut buf = vec![0u8; 4096];
+    let n = table::encode_config(cfg, &mut buf)?;
+    buf.truncate(n);
+    Ok(buf)
+}
+
+/// Uploads `bytes` as table `kind`, version `version`, and waits for the firmware's
+/// `TableAck` of that kind and version (other messages received meanwhile are passed over).
+///
+/// # Errors
+/// See [`UploadError`].
+pub fn upload<B: RecvTimeout>(
+    peer: &mut Peer<B>,
+    kind: TableKind,
+    version: u16,
+    bytes: &[u8],
+    policy: &UploadPolicy,
+    stop: &AtomicBool,
+) -> Result<UploadStats, UploadError<B::Error>> {
+    let msgs: Vec<Message> = table::upload(kind, version, bytes)
+        .map_err(|e| UploadError::Prepare(kind, e))?
+        .collect();
+    let deadline = Instant::now() + policy.timeout;
+    let mut stats = UploadStats::default();
+    while Instant::now() < deadline {
+        if stop.load(Ordering::Relaxed) {
+            return Err(UploadError::Stopped);
+        }
+        let before = peer.tx();
+        for m in &msgs {
+            peer.send(m)?;
+            if !policy.pace.is_zero() {
+                std::thread::sleep(policy.pace);
+            }
+        }
+        stats.attempts += 1;
+        let resend_at = (Instant::now() + policy.resend).min(deadline);
+        let mut nack = None;
+        let acked = loop {
+            let left = resend_at.saturating_duration_since(Instant::now());
+            if left.is_zero() || stop.load(Ordering::Relaxed) {
+                break false;
+            }
+            match peer.recv(left.min(Duration::from_millis(50)))? {
+                Some(Message::TableAck(a)) if a.version == version && a.kind == kind => {
+                    break true;
+                }
+                Some(Message::TableNack(n)) if n.version == version => {
+                    nack = Some(n.reason);
+                    break false;
+                }
+                _ => {}
+            }
+        };
+        if acked {
+            return Ok(stats);
+        }
+        if let Some(reason) = nack {
+            return Err(UploadError::Rejected {
+                kind,
+                version,
+                reason,
+            });
+        }
+        stats.unanswered_frames += peer.tx() - before;
+    }
+    Err(UploadError::Timeout {
+        kind,
+        version,
+        attempts: stats.attempts,
+        timeout: policy.timeout,
+    })
+}
