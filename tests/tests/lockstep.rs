@@ -7,6 +7,7 @@
 //! (`.ci/run` runs this binary inside the vcan VM that way).
 
 use std::process::Command;
+use std::sync::atomic::AtomicBool;
 use std::time::Duration;
 
 use shared::bus::fault::{DirectionFaults, FaultConfig, FaultInjector, Probability};
@@ -17,7 +18,15 @@ use shared::wire::messages::{
     JointState, Message, Sync, TableKind, VisionExpert, VisionFrameEnd, joint_flags,
 };
 use shared::wire::table::{self, TrajectorySample};
-use tests::{ChildGuard, Peer, bus_args, firmware_binary, test_bus, wait_for_firmware};
+use shared_host::any::AnyBus;
+use shared_host::harness::{
+    FirmwareArgs, FirmwareProcess, LoopMode, Output, Peer, Polling, UploadPolicy, upload,
+};
+use shared_host::timing::TimingReport;
+use tests::{firmware_binary, test_bus};
+
+/// The test peer: the bus behind a fault injector that the fault run switches on.
+type TestPeer = Peer<Polling<FaultInjector<AnyBus, 16>>>;
 
 const JOINTS_REMOTE: [f32; 7] = [0.1, 0.6, -0.1, -1.2, 0.05, 1.0, 0.2];
 
@@ -26,7 +35,7 @@ struct Run {
     torques: u64,
     missing_torques: u64,
     max_abs_tau: f32,
-    report: serde_json::Value,
+    report: TimingReport,
     faults: Option<shared::bus::fault::FaultStats>,
     peer_tx: u64,
     /// Upload frames of unanswered attempts, which the firmware may not have received (it
@@ -199,39 +208,20 @@ fn table_bytes(x0: [f32; 7]) -> Vec<u8> {
     buf
 }
 
-/// Uploads a table and waits for its ack, sending the whole upload again every second: on
-/// SocketCAN the peer cannot see whether the just-spawned firmware has opened its socket yet
-/// (frames before that are lost), and under fault injection a dropped chunk costs one resend.
-/// A repeated upload of the same version is harmless (the receiver restarts on TableBegin).
-///
-/// Returns the frames sent in attempts that got no ack (0 when the first one is answered):
-/// the firmware may have missed some or all of them, so frame accounting allows for them.
-fn upload<B: shared::bus::CanBus>(
-    peer: &mut Peer<B>,
-    kind: TableKind,
-    version: u16,
-    bytes: &[u8],
-) -> u64 {
-    let mut unanswered = 0;
-    for _attempt in 0..10 {
-        let before = peer.frames_tx;
-        for m in table::upload(kind, version, bytes).unwrap() {
-            peer.send(&m).unwrap();
-            // Pace chunks a little: the firmware drains its queue between polls.
-            std::thread::sleep(Duration::from_micros(50));
-        }
-        let acked = peer
-            .recv_until(
-                Duration::from_secs(1),
-                |m| matches!(m, Message::TableAck(a) if a.version == version),
-            )
-            .unwrap();
-        if acked {
-            return unanswered;
-        }
-        unanswered += peer.frames_tx - before;
+/// Uploads a table and waits for its ack (the harness's resend policy, chunks paced a little:
+/// the firmware drains its queue between polls). Returns the frames sent in attempts that got
+/// no ack: the firmware may have missed some or all of them, so frame accounting allows for
+/// them.
+fn upload_table(peer: &mut TestPeer, kind: TableKind, version: u16, bytes: &[u8]) -> u64 {
+    let policy = UploadPolicy {
+        timeout: Duration::from_secs(10),
+        resend: Duration::from_secs(1),
+        pace: Duration::from_micros(50),
+    };
+    match upload(peer, kind, version, bytes, &policy, &AtomicBool::new(false)) {
+        Ok(s) => s.unanswered_frames,
+        Err(e) => panic!("{e}"),
     }
-    panic!("upload {kind:?} v{version} not acknowledged after 10 attempts");
 }
 
 /// Malformed frames, in cansend syntax, injected mid-run by [`run`] when asked: each one is
@@ -247,11 +237,7 @@ const MALFORMED: [&str; 6] = [
 
 /// Injects [`MALFORMED`] `rounds` times: with `cansend` on SocketCAN when
 /// `VF_TEST_CANSEND=1` (inside the vcan VM), else as raw frames from the peer.
-fn inject_malformed<B: shared::bus::CanBus>(
-    spec: &shared_host::any::BusSpec,
-    peer: &mut Peer<B>,
-    rounds: usize,
-) -> u64 {
+fn inject_malformed(spec: &shared_host::any::BusSpec, peer: &mut TestPeer, rounds: usize) -> u64 {
     let use_cansend = std::env::var("VF_TEST_CANSEND").is_ok_and(|v| v == "1");
     let mut n = 0;
     for _ in 0..rounds {
@@ -267,8 +253,7 @@ fn inject_malformed<B: shared::bus::CanBus>(
                 _ => {
                     let (f, _) =
                         shared_host::candump::parse_frame(m).expect("malformed-frame spec");
-                    peer.bus.send(&f).unwrap();
-                    peer.frames_tx += 1;
+                    peer.send_frame(&f).unwrap();
                 }
             }
             n += 1;
@@ -283,21 +268,23 @@ fn run(ticks: u32, faults: Option<DirectionFaults>) -> Run {
 
 fn run_with(ticks: u32, faults: Option<DirectionFaults>, malformed_rounds: usize) -> Run {
     let spec = test_bus(if faults.is_some() { "faults" } else { "clean" });
-    let mut bus = tests::open(&spec).unwrap();
+    let mut bus = spec.open().unwrap();
     let dir = std::env::temp_dir().join(format!("vf-lockstep-{}-{}", std::process::id(), ticks));
     std::fs::create_dir_all(&dir).unwrap();
     let timing = dir.join("timing.json");
-    let mut cmd = Command::new(firmware_binary());
-    cmd.args(bus_args(&spec))
-        .args(["--mode", "lockstep", "--idle-timeout", "10", "--timing-out"])
-        .arg(&timing);
-    let mut fw = ChildGuard::spawn(cmd).unwrap();
-    wait_for_firmware(&mut bus, Duration::from_secs(10)).unwrap();
+    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Lockstep);
+    args.idle_timeout_s = Some(10.0);
+    args.timing_out = Some(timing);
+    let mut fw = FirmwareProcess::spawn(&firmware_binary(), &args, &Output::Inherit).unwrap();
+    assert!(
+        bus.wait_for_peer(Duration::from_secs(10)).unwrap(),
+        "firmware did not join the bus"
+    );
     if matches!(spec, shared_host::any::BusSpec::SocketCan(_)) {
         std::thread::sleep(Duration::from_millis(500)); // let the firmware open its socket
     }
     let inj = FaultInjector::<_, 16>::new(bus, FaultConfig::none(7)).unwrap();
-    let mut peer = Peer::new(inj);
+    let mut peer = Peer::new(Polling(inj));
 
     // Uploads (before any fault is switched on): configuration, then the trajectory table.
     let model = ArmModel::<f32>::lwr4();
@@ -308,13 +295,13 @@ fn run_with(ticks: u32, faults: Option<DirectionFaults>, malformed_rounds: usize
     };
     let mut cbuf = vec![0u8; table::CONFIG_MAX_LEN];
     let n = table::encode_config(&cfg, &mut cbuf).unwrap();
-    let unanswered = upload(&mut peer, TableKind::Config, 3, &cbuf[..n])
-        + upload(&mut peer, TableKind::Trajectory, 4, &table_bytes(x0));
+    let unanswered = upload_table(&mut peer, TableKind::Config, 3, &cbuf[..n])
+        + upload_table(&mut peer, TableKind::Trajectory, 4, &table_bytes(x0));
 
     if let Some(f) = faults {
         let mut c = FaultConfig::none(7);
         c.tx = f;
-        peer.bus.set_config(c).unwrap();
+        peer.bus_mut().0.set_config(c).unwrap();
     }
 
     let limit: Vec<f32> = (0..7)
@@ -360,15 +347,15 @@ fn run_with(ticks: u32, faults: Option<DirectionFaults>, malformed_rounds: usize
     // unread, and the accounting below would call them lost.
     peer.recv_until(Duration::from_millis(200), |_| false)
         .unwrap();
-    let faults_stats = faults.map(|_| peer.bus.stats());
-    let peer_tx = peer.frames_tx;
+    let faults_stats = faults.map(|_| peer.bus().0.stats());
+    let peer_tx = peer.tx();
     assert!(fw.running(), "firmware died during the run");
+    let stopped = fw.stop(Duration::from_secs(5));
     assert!(
-        fw.terminate(Duration::from_secs(5)).unwrap(),
-        "firmware exited with an error"
+        matches!(stopped, shared_host::harness::Stopped::Terminated(s) if s.success()),
+        "firmware did not stop cleanly on SIGTERM: {stopped}"
     );
-    let report: serde_json::Value =
-        serde_json::from_str(&std::fs::read_to_string(&timing).unwrap()).unwrap();
+    let report = fw.timing().expect("timing report asked for").unwrap();
     let _ = std::fs::remove_dir_all(&dir);
     Run {
         ticks,
@@ -393,31 +380,28 @@ fn ten_thousand_ticks_lockstep_nothing_lost() {
         r.torques,
         r.missing_torques,
         r.max_abs_tau,
-        rep["frames_rx"],
-        rep["frames_tx"],
-        rep["frame_errors"],
-        rep["compute_us"]["p50"],
-        rep["compute_us"]["p99"]
+        rep.frames_rx,
+        rep.frames_tx,
+        rep.frame_errors,
+        rep.compute_us.p50,
+        rep.compute_us.p99
     );
     assert_eq!(r.missing_torques, 0);
     assert_eq!(r.torques, 2 * u64::from(r.ticks));
-    assert_eq!(rep["frame_errors"], 0, "{rep}");
-    let rx = rep["frames_rx"].as_u64().expect("frames_rx");
+    assert_eq!(rep.frame_errors, 0, "{rep:?}");
+    let rx = u64::from(rep.frames_rx);
     assert!(
         rx <= r.peer_tx && rx + r.unanswered >= r.peer_tx,
         "frames lost on the way to the firmware: rx {rx}, sent {}, of which {} in unanswered uploads",
         r.peer_tx,
         r.unanswered
     );
-    assert_eq!(rep["ticks"].as_u64(), Some(u64::from(r.ticks)));
-    assert_eq!(rep["node"]["uploads_ok"], 2);
-    assert_eq!(rep["node"]["config_version"], 3);
-    assert_eq!(
-        rep["node"]["vision_frames"].as_u64(),
-        Some(u64::from(r.ticks.div_ceil(33)))
-    );
-    assert_eq!(rep["node"]["vision_frames_dropped"], 0);
-    assert_eq!(rep["controller"]["safe_entries"], 0);
+    assert_eq!(rep.ticks, u64::from(r.ticks));
+    assert_eq!(rep.node.uploads_ok, 2);
+    assert_eq!(rep.node.config_version, 3);
+    assert_eq!(rep.node.vision_frames, r.ticks.div_ceil(33));
+    assert_eq!(rep.node.vision_frames_dropped, 0);
+    assert_eq!(rep.controller.safe_entries, 0);
     assert!(
         r.max_abs_tau > 0.01,
         "the controller produced no torque at all"
@@ -430,15 +414,15 @@ fn faults_are_counted_and_torques_stay_bounded() {
     let rep = &r.report;
     let st = r.faults.unwrap();
     println!(
-        "faults: injected drops {} corruptions {}; firmware rx {} errors {} (by kind {}); torques {} missing {}; safe entries {}",
+        "faults: injected drops {} corruptions {}; firmware rx {} errors {} (by kind {:?}); torques {} missing {}; safe entries {}",
         st.tx.dropped,
         st.tx.corrupted,
-        rep["frames_rx"],
-        rep["frame_errors"],
-        rep["wire"],
+        rep.frames_rx,
+        rep.frame_errors,
+        rep.wire,
         r.torques,
         r.missing_torques,
-        rep["controller"]["safe_entries"]
+        rep.controller.safe_entries
     );
     // The replay of the same fault sequence explains every corruption (see
     // `the_fault_run_replayed_every_corruption_is_caught`); it must be this run's sequence.
@@ -450,7 +434,7 @@ fn faults_are_counted_and_torques_stay_bounded() {
         (st.tx.dropped, st.tx.corrupted)
     );
     // Every frame that reached the firmware is accounted for: delivered = sent − dropped.
-    let rx = rep["frames_rx"].as_u64().expect("frames_rx");
+    let rx = u64::from(rep.frames_rx);
     let delivered = r.peer_tx - st.tx.dropped;
     assert!(
         rx <= delivered && rx + r.unanswered >= delivered,
@@ -459,7 +443,7 @@ fn faults_are_counted_and_torques_stay_bounded() {
     );
     // Every corrupted frame is detected and counted as a wire error (E2E CRCs on the cyclic
     // frames, CRC-32C on fragmented messages); drops of fragments add missing-fragment errors.
-    let errors = rep["frame_errors"].as_u64().unwrap();
+    let errors = u64::from(rep.frame_errors);
     assert!(
         errors >= st.tx.corrupted,
         "{errors} errors counted for {} corrupted frames",
@@ -475,13 +459,13 @@ fn malformed_frames_are_rejected_counted_and_the_run_goes_on() {
     let r = run_with(2_000, None, 5);
     let rep = &r.report;
     println!(
-        "malformed: injected {} frames; firmware errors {} ({})",
-        r.injected, rep["frame_errors"], rep["wire"]
+        "malformed: injected {} frames; firmware errors {} ({:?})",
+        r.injected, rep.frame_errors, rep.wire
     );
     assert_eq!(r.injected, 30);
-    assert_eq!(rep["frame_errors"].as_u64(), Some(r.injected), "{rep}");
+    assert_eq!(u64::from(rep.frame_errors), r.injected, "{rep:?}");
     assert_eq!(r.missing_torques, 0);
-    assert_eq!(rep["ticks"].as_u64(), Some(u64::from(r.ticks)));
+    assert_eq!(rep.ticks, u64::from(r.ticks));
 }
 
 /// Where each corruption of the fault run ends up, without the firmware: every corrupted

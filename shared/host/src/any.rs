@@ -83,6 +83,27 @@ impl AnyBus {
         }
     }
 
+    /// Waits until another node shows up on a userspace bus; `true` at once on SocketCAN,
+    /// which cannot see its peers (an upload's answer tells there).
+    ///
+    /// # Errors
+    /// The backend's I/O error.
+    pub fn wait_for_peer(&mut self, timeout: Duration) -> io::Result<bool> {
+        match self {
+            AnyBus::Userspace(b) => b.wait_for_peers(1, timeout),
+            AnyBus::SocketCan(_) => Ok(true),
+        }
+    }
+
+    /// Frames the backend dropped for a full receiver queue (userspace bus; 0 on SocketCAN,
+    /// where the kernel's drops are not visible per socket).
+    pub fn dropped(&self) -> u64 {
+        match self {
+            AnyBus::Userspace(b) => b.stats().dropped,
+            AnyBus::SocketCan(_) => 0,
+        }
+    }
+
     /// Pushes out frames the backend still holds (the userspace bus queues per receiver).
     pub fn flush(&mut self) {
         if let AnyBus::Userspace(b) = self {

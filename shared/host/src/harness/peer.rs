@@ -205,11 +205,20 @@ impl<B: RecvTimeout> Peer<B> {
             .encode(msg, &mut |f| frames.push(f))
             .map_err(PeerError::Encode)?;
         for f in &frames {
-            self.bus.send(f).map_err(PeerError::Bus)?;
-            self.tx += 1;
-            self.log_frame(f);
+            self.send_frame(f)?;
         }
         Ok(frames.len())
+    }
+
+    /// Sends one raw frame (a malformed one in a test, say), counted and logged like the rest.
+    ///
+    /// # Errors
+    /// The bus refused it.
+    pub fn send_frame(&mut self, f: &Frame) -> Result<(), PeerError<B::Error>> {
+        self.bus.send(f).map_err(PeerError::Bus)?;
+        self.tx += 1;
+        self.log_frame(f);
+        Ok(())
     }
 
     /// The next complete message, waiting up to `wait` (frames that complete no message, or
