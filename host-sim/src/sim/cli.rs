@@ -6,7 +6,11 @@ use clap::{Args, ValueEnum};
 use shared::config::GuideWeighting;
 
 use super::pick_place::{self, GuideSet, PickPlaceOptions};
-use super::runner::{self, BusChoice, FirmwareFrames, FirmwareLaunch, Fixtures, Mode, RunOptions};
+use shared_host::any::BusSpec;
+
+use super::frames::FirmwareFrames;
+use super::options::{self, FirmwareLaunch, Fixtures, Mode, RunOptions};
+use super::runner;
 
 /// Arguments of `host-sim run`.
 #[derive(Debug, Args)]
@@ -40,8 +44,8 @@ pub struct RunArgs {
     /// Seed of the (first) trial: operator, noise, initial yaw.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    /// Number of seeded trials (seeds `seed, seed+1, …`).
-    #[arg(long, default_value_t = 1)]
+    /// Number of seeded trials (seeds `seed, seed+1, …`), at least one.
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
     pub trials: u32,
     /// Which fixtures are on (the conditions of seed 000 Table I).
     #[arg(long, value_enum, default_value_t = FixturesArg::Multimodal)]
@@ -163,12 +167,12 @@ impl RunArgs {
         } else {
             FirmwareLaunch::Spawn(match self.firmware {
                 Some(p) => p,
-                None => runner::default_firmware_path()?,
+                None => options::default_firmware_path()?,
             })
         };
         let bus = match self.can {
-            Some(i) => BusChoice::SocketCan(i),
-            None => BusChoice::Userspace(self.bus.unwrap_or_else(|| {
+            Some(i) => BusSpec::SocketCan(i),
+            None => BusSpec::Userspace(self.bus.unwrap_or_else(|| {
                 if self.connect {
                     "vf".into()
                 } else {
@@ -185,7 +189,7 @@ impl RunArgs {
                 Mode::Lockstep
             },
             seed: self.seed,
-            trials: self.trials.max(1),
+            trials: self.trials,
             fixtures: match self.fixtures {
                 FixturesArg::None => Fixtures::None,
                 FixturesArg::Vision => Fixtures::Vision,

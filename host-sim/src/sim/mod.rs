@@ -9,9 +9,14 @@
 //! | [`operator`] | the human holding the input device: intent, reaching, tremor, hand impedance |
 //! | [`arm_node`] | an arm's drives as a CAN node: joint states out, torque commands in |
 //! | [`sources`] | where vision experts and the trajectory table come from (trait + file sources) |
-//! | [`report`] | `report.json`: per-trial and aggregate figures, the firmware's timing JSON |
-//! | [`plots`] | path, force and gating-weight plots (SVG) |
-//! | [`runner`] | `host-sim run`: firmware process, bus, uploads, lockstep loop, report, plots |
+//! | [`report`] | `report.json`: per-trial and aggregate figures, the loop/bus/firmware figures every scenario reports |
+//! | [`plots`] | path, force and gating-weight plots |
+//! | [`options`] | what a run is told: firmware, bus, condition, limits |
+//! | [`frames`] | the firmware's end-effector frames and the pose conversions into them |
+//! | `link` | the simulator's one bus endpoint (the harness peer, log in simulated time) |
+//! | `engine` | the lockstep trial engine behind the `Scenario` trait: firmware process, uploads, tick loop, timing |
+//! | `cubesat` | seed 000's CubeSat insertion as a scenario |
+//! | [`runner`] | `host-sim run` of the CubeSat scenario: sources, trials, report, plots |
 //! | [`comanip_operator`] | seed 001's co-manipulating operator: hand impedance on the TCP, via-point paths, errors, yielding |
 //! | [`pick_place`] | `host-sim run --scenario pick-place`: seed 001 §7, one arm, guides, collisions, report |
 //! | [`cli`] | the `run` arguments |
@@ -20,10 +25,15 @@ pub mod arm_node;
 pub mod cli;
 pub mod comanip_operator;
 pub mod contact;
+mod cubesat;
 pub mod dynamics;
+mod engine;
+pub mod frames;
 pub mod ik;
+mod link;
 pub mod live_sources;
 pub mod operator;
+pub mod options;
 pub mod pick_place;
 pub mod plots;
 pub mod report;

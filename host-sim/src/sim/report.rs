@@ -1,7 +1,6 @@
 //! `report.json`: what a run measured, per trial and over all trials.
 
 use serde::Serialize;
-use serde_json::Value;
 
 use super::contact::JamReason;
 use super::operator::OperatorEvent;
@@ -17,56 +16,43 @@ pub struct Percentiles {
     pub max: f64,
 }
 
-/// What was read from the firmware's timing JSON.
-#[derive(Debug, Clone, Default, PartialEq, Serialize)]
-pub struct FirmwareTiming {
-    /// Tick compute time.
-    pub tick_compute_us: Option<Percentiles>,
-    /// Deadline misses the firmware counted.
-    pub deadline_misses: Option<u64>,
-    /// Ticks the firmware ran.
-    pub ticks: Option<u64>,
-}
-
-fn find_percentiles(v: &Value) -> Option<Percentiles> {
-    let obj = v.as_object()?;
-    let num = |k: &str| obj.get(k).and_then(Value::as_f64);
-    if let (Some(p50), Some(p99), Some(max)) = (num("p50"), num("p99"), num("max")) {
-        return Some(Percentiles { p50, p99, max });
-    }
-    // Prefer a key naming the tick compute time, then anything nested.
-    for key in ["tick_compute_us", "compute_us", "tick_us", "compute"] {
-        if let Some(p) = obj.get(key).and_then(find_percentiles) {
-            return Some(p);
-        }
-    }
-    obj.values().find_map(find_percentiles)
-}
-
-fn find_u64(v: &Value, keys: &[&str]) -> Option<u64> {
-    let obj = v.as_object()?;
-    for k in keys {
-        if let Some(n) = obj.get(*k).and_then(Value::as_u64) {
-            return Some(n);
-        }
-    }
-    obj.values().find_map(|x| find_u64(x, keys))
-}
-
-impl FirmwareTiming {
-    /// Reads the timing JSON tolerantly: the percentiles are the first object with `p50`,
-    /// `p99` and `max` (preferring a `tick_compute_us` key), the misses the first
-    /// `deadline_misses` / `overruns` / `missed_deadlines` number.
-    pub fn parse(text: &str) -> Self {
-        let Ok(v) = serde_json::from_str::<Value>(text) else {
-            return Self::default();
-        };
+impl From<shared_host::timing::Summary> for Percentiles {
+    fn from(s: shared_host::timing::Summary) -> Self {
         Self {
-            tick_compute_us: find_percentiles(&v),
-            deadline_misses: find_u64(&v, &["deadline_misses", "missed_deadlines", "overruns"]),
-            ticks: find_u64(&v, &["ticks"]),
+            p50: s.p50,
+            p99: s.p99,
+            max: s.max,
         }
     }
+}
+
+/// What every trial of every scenario reports about the loop, the bus and the firmware
+/// process (flattened into the scenario's trial report).
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct LinkFigures {
+    /// Simulated time of the trial (s).
+    pub sim_time_s: f64,
+    /// Control ticks run.
+    pub ticks: u64,
+    /// Deadline misses (firmware's count, plus the simulator's late cycles in real time).
+    pub deadline_misses: u64,
+    /// Frames the simulator sent.
+    pub frames_tx: u64,
+    /// Frames the simulator received.
+    pub frames_rx: u64,
+    /// Malformed frames: the simulator's decoder plus the firmware's last reported count.
+    pub frame_errors: u64,
+    /// The firmware's own wire error count (last `Status`).
+    pub firmware_frame_errors: Option<u32>,
+    /// Frames the userspace bus had to drop (queue full).
+    pub bus_dropped: u64,
+    /// Tick compute time from the firmware's timing report (µs).
+    pub tick_compute_us: Option<Percentiles>,
+    /// How the firmware process ended.
+    pub firmware_exit: String,
+    /// Why the firmware's timing report could not be read, if it could not.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub timing_error: Option<String>,
 }
 
 /// A jam seen during a trial.
@@ -126,8 +112,6 @@ pub struct TrialReport {
     pub final_angle_error_deg: Option<f64>,
     /// From 10 cm above the PCB to insertion (s), seed 000 §VI-C.
     pub manipulation_time_s: Option<f64>,
-    /// Simulated time of the trial (s).
-    pub sim_time_s: f64,
     /// Largest fixture force `|w_VF|` reported in telemetry (N).
     pub max_vf_force_n: f64,
     /// The trajectory fixture's share of the fused force near the target (N); see
@@ -135,32 +119,18 @@ pub struct TrialReport {
     pub trajectory_force_near_target_n: Option<f64>,
     /// How `trajectory_force_near_target_n` was obtained.
     pub trajectory_force_source: String,
-    /// Largest contact normal force (N).
+    /// Largest contact force `|f|` of the backplane on the TCP (N), over every physics
+    /// substep; `force.svg` plots the same quantity.
     pub max_contact_force_n: f64,
-    /// Control ticks run.
-    pub ticks: u64,
-    /// Deadline misses (firmware's count, plus the simulator's late cycles in real time).
-    pub deadline_misses: u64,
-    /// Frames the simulator sent.
-    pub frames_tx: u64,
-    /// Frames the simulator received.
-    pub frames_rx: u64,
-    /// Malformed frames: the simulator's decoder plus the firmware's last reported count.
-    pub frame_errors: u64,
-    /// The firmware's own wire error count (last `Status`).
-    pub firmware_frame_errors: Option<u32>,
-    /// Frames the userspace bus had to drop (queue full).
-    pub bus_dropped: u64,
-    /// Tick compute time from the firmware's timing JSON (µs).
-    pub tick_compute_us: Option<Percentiles>,
     /// Insertion attempts the operator began.
     pub attempts: u32,
     /// Jams, in order.
     pub jams: Vec<JamRecord>,
     /// What the operator did.
     pub operator_events: Vec<OperatorEvent>,
-    /// How the firmware process ended.
-    pub firmware_exit: String,
+    /// Loop, bus and firmware figures.
+    #[serde(flatten)]
+    pub link: LinkFigures,
 }
 
 /// Which fixtures the uploaded configuration enabled.
@@ -261,11 +231,11 @@ impl RunReport {
                 s += &format!("  {v} × {k}\n");
             }
         }
-        let ticks: u64 = self.per_trial.iter().map(|t| t.ticks).sum();
-        let rx: u64 = self.per_trial.iter().map(|t| t.frames_rx).sum();
-        let tx: u64 = self.per_trial.iter().map(|t| t.frames_tx).sum();
-        let err: u64 = self.per_trial.iter().map(|t| t.frame_errors).sum();
-        let miss: u64 = self.per_trial.iter().map(|t| t.deadline_misses).sum();
+        let ticks: u64 = self.per_trial.iter().map(|t| t.link.ticks).sum();
+        let rx: u64 = self.per_trial.iter().map(|t| t.link.frames_rx).sum();
+        let tx: u64 = self.per_trial.iter().map(|t| t.link.frames_tx).sum();
+        let err: u64 = self.per_trial.iter().map(|t| t.link.frame_errors).sum();
+        let miss: u64 = self.per_trial.iter().map(|t| t.link.deadline_misses).sum();
         s += &format!(
             "ticks {ticks} | frames tx {tx} rx {rx} | frame errors {err} | deadline misses {miss} | max |w_VF| {:.2} N",
             self.per_trial
@@ -273,7 +243,7 @@ impl RunReport {
                 .map(|t| t.max_vf_force_n)
                 .fold(0.0, f64::max)
         );
-        if let Some(p) = f.tick_compute_us {
+        if let Some(p) = f.link.tick_compute_us {
             s += &format!(
                 " | tick compute p50 {:.1} µs p99 {:.1} µs max {:.1} µs",
                 p.p50, p.p99, p.max
@@ -288,32 +258,4 @@ impl RunReport {
 
 fn opt(v: Option<f64>, digits: usize) -> String {
     v.map_or_else(|| "-".into(), |x| format!("{x:.digits$}"))
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn timing_json_is_read_tolerantly() {
-        let t = FirmwareTiming::parse(
-            r#"{"ticks": 100, "tick_compute_us": {"p50": 12.5, "p99": 30.0, "max": 41.0, "mean": 13.0}, "deadline_misses": 2}"#,
-        );
-        assert_eq!(t.ticks, Some(100));
-        assert_eq!(t.deadline_misses, Some(2));
-        assert_eq!(
-            t.tick_compute_us,
-            Some(Percentiles {
-                p50: 12.5,
-                p99: 30.0,
-                max: 41.0
-            })
-        );
-        let t = FirmwareTiming::parse(
-            r#"{"timing": {"compute": {"p50": 1, "p99": 2, "max": 3}}, "overruns": 0}"#,
-        );
-        assert_eq!(t.tick_compute_us.map(|p| p.max), Some(3.0));
-        assert_eq!(t.deadline_misses, Some(0));
-        assert_eq!(FirmwareTiming::parse("not json"), FirmwareTiming::default());
-    }
 }

@@ -1,0 +1,374 @@
+//! The lockstep trial engine every scenario runs on: the firmware process, joining and
+//! draining the bus, the uploads, the tick loop (SYNC and joint states out, torque commands
+//! in, in lockstep; or the firmware's clock in real time), stopping the firmware and reading
+//! its timing report. A scenario ([`Scenario`]) adds only its world: what it sends before a
+//! tick's SYNC (camera frames), what it does with the firmware's other messages, and its
+//! physics between two ticks.
+//!
+//! ## One tick `k`
+//! 1. A Ctrl-C or a firmware that exited ends the trial (`aborted`); the bus log's clock
+//!    moves to `k · period`.
+//! 2. [`Scenario::before_sync`] (e.g. the camera frame: `VisionExpert × n`, `VisionFrameEnd`).
+//! 3. Lockstep: `Sync{k}` and every arm's `JointState{k}`, then wait until every arm has its
+//!    `TorqueCommand`. Real time: wait for the last arm's command (the firmware's cycle
+//!    marker), take in what is already queued (the newest command wins; skipped cycles count
+//!    as late), and answer with the joint states after the physics.
+//! 4. [`Scenario::step`]: the drives apply the commands while the physics integrates one
+//!    period.
+
+use std::sync::atomic::Ordering;
+use std::time::{Duration, Instant};
+
+use anyhow::bail;
+use indicatif::{ProgressBar, ProgressStyle};
+use nalgebra::Vector3;
+use shared::wire::NodeRole;
+use shared::wire::messages::{Message, Sync, TableKind, unwrap_tick16};
+use shared_host::harness::{FirmwareArgs, FirmwareProcess, Output, UploadPolicy, upload};
+
+use super::arm_node::ArmNode;
+use super::link::Link;
+use super::options::{FirmwareLaunch, Mode, RunOptions};
+use super::report::LinkFigures;
+
+/// The time of one tick.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Tick {
+    /// Tick number, from 1.
+    pub(crate) k: u64,
+    /// Simulated time (s).
+    pub(crate) t: f64,
+    /// Simulated time (µs), as sent in `Sync`.
+    pub(crate) t_us: u64,
+    /// Control period (s).
+    pub(crate) period: f64,
+}
+
+/// What the firmware's telemetry and status said so far in a trial.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub(crate) struct Feedback {
+    /// `|f_VF|` of the latest telemetry (N).
+    pub(crate) f_vf: f64,
+    /// Largest `|f_VF|` so far (N).
+    pub(crate) max_vf: f64,
+    /// The firmware's wire error count (latest controller `Status`).
+    pub(crate) fw_errors: Option<u32>,
+}
+
+impl Feedback {
+    fn take(&mut self, m: &Message) {
+        match m {
+            Message::Telemetry(t) => {
+                self.f_vf = Vector3::new(
+                    f64::from(t.wrench[0]),
+                    f64::from(t.wrench[1]),
+                    f64::from(t.wrench[2]),
+                )
+                .norm();
+                self.max_vf = self.max_vf.max(self.f_vf);
+            }
+            Message::Status(s) if s.node == NodeRole::Controller => {
+                self.fw_errors = Some(s.errors);
+            }
+            _ => {}
+        }
+    }
+}
+
+/// Whether a trial goes on after a tick.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) enum Flow {
+    /// Next tick.
+    Continue,
+    /// The task ended (inserted, all discs placed).
+    Done,
+}
+
+/// A scenario's world, driven by [`run_trial`].
+pub(crate) trait Scenario {
+    /// Traffic of tick `tick` that precedes its `Sync` (camera frames).
+    ///
+    /// # Errors
+    /// A source that cannot produce its data, or the bus.
+    fn before_sync(
+        &mut self,
+        _tick: &Tick,
+        _arms: &[ArmNode],
+        _link: &mut Link,
+    ) -> anyhow::Result<()> {
+        Ok(())
+    }
+
+    /// A message from the firmware (torque commands have already gone to the arms, telemetry
+    /// and status into [`Feedback`]).
+    fn on_message(&mut self, _m: &Message) {}
+
+    /// One period of the world after the commands arrived.
+    ///
+    /// # Errors
+    /// The world cannot go on (e.g. an operator model that fails).
+    fn step(&mut self, tick: &Tick, arms: &mut [ArmNode], fb: &Feedback) -> anyhow::Result<Flow>;
+
+    /// A short status for the progress bar.
+    fn progress(&self, _arms: &[ArmNode]) -> String {
+        String::new()
+    }
+}
+
+/// Which trial of a run.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct TrialId {
+    /// Index in the run, from 0 (the first trial keeps the artifacts).
+    pub(crate) index: u32,
+    /// Its seed.
+    pub(crate) seed: u64,
+}
+
+impl TrialId {
+    /// The upload version of this trial (1…0xFFFE, never 0: 0 is "nothing uploaded").
+    pub(crate) fn version(&self) -> u16 {
+        (self.index % 0xFFFE) as u16 + 1
+    }
+}
+
+/// What the engine measured of a trial.
+#[derive(Debug, Clone)]
+pub(crate) struct Ran {
+    /// Loop, bus and firmware figures.
+    pub(crate) link: LinkFigures,
+    /// Why the trial was cut short (Ctrl-C, firmware gone or silent).
+    pub(crate) aborted: Option<String>,
+    /// Telemetry figures.
+    pub(crate) feedback: Feedback,
+}
+
+fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<FirmwareProcess>> {
+    let FirmwareLaunch::Spawn(path) = &opts.firmware else {
+        return Ok(None);
+    };
+    let out = &opts.out;
+    let tag = if id.index == 0 {
+        String::new()
+    } else {
+        format!("-{}", id.seed)
+    };
+    let mut args = FirmwareArgs::new(opts.bus.clone(), opts.mode);
+    args.rate_hz = opts.rate_hz;
+    args.timing_out = Some(out.join(format!("timing{tag}.json")));
+    args.idle_timeout_s = Some(opts.firmware_idle_timeout_s);
+    // The firmware's own candump log and its controller trace: for the trial that keeps
+    // artifacts only (both grow by ~1 MB per simulated second).
+    if id.index == 0 && opts.artifacts {
+        args.log = Some(out.join("firmware.log"));
+        args.trace = Some(out.join("trace.csv"));
+    }
+    let output = Output::File(out.join(format!("firmware{tag}.out")));
+    Ok(Some(FirmwareProcess::spawn(path, &args, &output)?))
+}
+
+/// Runs one trial of `scenario` with `arms` (joint states go out in this order; the last
+/// arm's command marks a firmware cycle in real time) after uploading `uploads`.
+///
+/// # Errors
+/// Setup failures (firmware binary, bus, rejected or unanswered uploads) and the scenario's.
+pub(crate) fn run_trial<S: Scenario>(
+    opts: &RunOptions,
+    link: &mut Link,
+    id: TrialId,
+    uploads: &[(TableKind, Vec<u8>)],
+    arms: &mut [ArmNode],
+    scenario: &mut S,
+) -> anyhow::Result<Ran> {
+    let stop = opts.stop.clone();
+    let c0 = link.counters();
+    let mut fw = spawn_firmware(opts, id)?;
+    if !link.wait_for_peer(opts.join_timeout)? {
+        bail!(
+            "the firmware did not join the bus within {:?}",
+            opts.join_timeout
+        );
+    }
+    link.drain()?;
+    let policy = UploadPolicy::default();
+    for (kind, bytes) in uploads {
+        upload(link.peer(), *kind, id.version(), bytes, &policy, &stop)?;
+    }
+
+    let period = 1.0 / opts.rate_hz;
+    let max_ticks = (opts.max_time_s * opts.rate_hz).ceil() as u64;
+    let bar = if opts.progress && opts.trials == 1 {
+        let b = ProgressBar::new(max_ticks);
+        b.set_style(
+            ProgressStyle::with_template("{prefix} [{bar:30}] {pos}/{len} ticks {msg}")
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
+        );
+        b.set_prefix(format!("seed {}", id.seed));
+        b
+    } else {
+        ProgressBar::hidden()
+    };
+    let marker = arms.last().map(ArmNode::arm);
+    let mut fb = Feedback::default();
+    let mut aborted: Option<String> = None;
+    let mut late = 0u64;
+    let mut ticks = 0u64;
+    let mut last_cmd_tick = 0u32;
+    let take = |m: &Message, arms: &mut [ArmNode], fb: &mut Feedback, sc: &mut S| {
+        if matches!(m, Message::TorqueCommand(_)) {
+            for a in arms.iter_mut() {
+                a.receive(m);
+            }
+        }
+        fb.take(m);
+        sc.on_message(m);
+    };
+
+    for k in 1..=max_ticks {
+        if stop.load(Ordering::Relaxed) {
+            aborted = Some("interrupted (SIGINT/SIGTERM)".into());
+            break;
+        }
+        if let Some(s) = fw.as_mut().and_then(FirmwareProcess::exited) {
+            aborted = Some(format!("firmware exited during the trial: {s}"));
+            break;
+        }
+        let t = k as f64 * period;
+        let tick = Tick {
+            k,
+            t,
+            t_us: (t * 1e6).round() as u64,
+            period,
+        };
+        link.set_clock(tick.t_us);
+        ticks = k;
+        scenario.before_sync(&tick, arms, link)?;
+
+        match opts.mode {
+            Mode::Lockstep => {
+                link.send(&Message::Sync(Sync {
+                    tick: k as u32,
+                    time_us: tick.t_us,
+                }))?;
+                for a in arms.iter() {
+                    link.send(&a.joint_state(k as u32))?;
+                }
+                let all_fresh = |arms: &[ArmNode]| arms.iter().all(ArmNode::has_fresh_command);
+                let deadline = Instant::now() + opts.peer_timeout;
+                while !all_fresh(arms) {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    if left.is_zero() || stop.load(Ordering::Relaxed) {
+                        break;
+                    }
+                    if let Some(m) = link.recv(left.min(Duration::from_millis(100)))? {
+                        take(&m, arms, &mut fb, scenario);
+                    } else if let Some(s) = fw.as_mut().and_then(FirmwareProcess::exited) {
+                        aborted = Some(format!("firmware exited: {s}"));
+                        break;
+                    }
+                }
+                if aborted.is_some() {
+                    break;
+                }
+                if !all_fresh(arms) {
+                    if stop.load(Ordering::Relaxed) {
+                        continue;
+                    }
+                    aborted = Some(format!(
+                        "the firmware stopped answering (no torque commands for tick {k} within {:?})",
+                        opts.peer_timeout
+                    ));
+                    break;
+                }
+            }
+            Mode::Realtime => {
+                let seen = |m: &Message, last: &mut u32| match m {
+                    Message::TorqueCommand(c) => {
+                        *last = unwrap_tick16(*last, c.tick);
+                        Some(c.arm) == marker
+                    }
+                    _ => false,
+                };
+                let deadline = Instant::now() + opts.peer_timeout;
+                let mut got = false;
+                while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
+                    if let Some(m) = link.recv(Duration::from_millis(50))? {
+                        got = seen(&m, &mut last_cmd_tick);
+                        take(&m, arms, &mut fb, scenario);
+                        if got {
+                            break;
+                        }
+                    }
+                }
+                // Catch up: take everything already queued, so the newest command is applied
+                // (a simulator that falls behind the firmware's clock must not work through a
+                // growing backlog of stale commands; the cycles it skips count as late).
+                while got && let Some(m) = link.recv(Duration::ZERO)? {
+                    if seen(&m, &mut last_cmd_tick) {
+                        late += 1;
+                    }
+                    take(&m, arms, &mut fb, scenario);
+                }
+                if !got {
+                    if stop.load(Ordering::Relaxed) {
+                        continue;
+                    }
+                    aborted = Some(format!(
+                        "no torque command from the firmware within {:?}",
+                        opts.peer_timeout
+                    ));
+                    break;
+                }
+            }
+        }
+        let cycle_start = Instant::now();
+        let flow = scenario.step(&tick, arms, &fb)?;
+        if k % 100 == 0 {
+            bar.set_position(k);
+            bar.set_message(scenario.progress(arms));
+        }
+        if opts.mode == Mode::Realtime {
+            if cycle_start.elapsed().as_secs_f64() > period {
+                late += 1;
+            }
+            for a in arms.iter() {
+                link.send(&a.joint_state(last_cmd_tick))?;
+            }
+        }
+        if flow == Flow::Done {
+            break;
+        }
+    }
+    bar.finish_and_clear();
+
+    let firmware_exit = match fw.as_mut() {
+        Some(f) => f
+            .stop(shared_host::harness::process::STOP_GRACE)
+            .to_string(),
+        None => "not started by the simulator (--connect)".into(),
+    };
+    let timing = fw.as_ref().and_then(FirmwareProcess::timing);
+    let (timing, timing_error) = match timing {
+        Some(Ok(t)) => (Some(t), None),
+        Some(Err(e)) => (None, Some(e.to_string())),
+        None => (None, None),
+    };
+    link.flush_log();
+    let c = link.counters().since(&c0);
+    Ok(Ran {
+        link: LinkFigures {
+            sim_time_s: ticks as f64 * period,
+            ticks,
+            deadline_misses: timing.as_ref().map_or(0, |t| t.deadline_misses) + late,
+            frames_tx: c.tx,
+            frames_rx: c.rx,
+            frame_errors: u64::from(c.errors) + u64::from(fb.fw_errors.unwrap_or(0)),
+            firmware_frame_errors: fb.fw_errors,
+            bus_dropped: c.dropped,
+            tick_compute_us: timing.as_ref().map(|t| t.compute_us.into()),
+            firmware_exit,
+            timing_error,
+        },
+        aborted,
+        feedback: fb,
+    })
+}
