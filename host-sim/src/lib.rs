@@ -23,3 +23,4 @@ pub mod learning;
 pub mod perception;
 pub mod scenario;
 pub mod sim;
+pub mod stdout;

@@ -47,6 +47,8 @@ fn main() -> std::process::ExitCode {
     };
     match r {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        // The reader of stdout went away (`| head`): nothing is lost that anyone reads.
+        Err(e) if host_sim::stdout::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("host-sim: {e:#}");
             std::process::ExitCode::FAILURE

@@ -237,7 +237,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             ..PickPlaceOptions::default()
         };
         let report = pick_place::run(&mut opts)?;
-        println!("{}", report.summary());
+        crate::outln!("{}", report.summary())?;
         if let Some(why) = &report.aborted {
             anyhow::bail!("run aborted: {why}");
         }
@@ -245,7 +245,7 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
     }
     let mut opts = args.options()?;
     let report = runner::run(&mut opts)?;
-    println!("{}", report.summary());
+    crate::outln!("{}", report.summary())?;
     if let Some(why) = &report.aborted {
         anyhow::bail!("run aborted: {why}");
     }
