@@ -5,11 +5,11 @@
 //! so every one is evaluated and weighted every tick.
 
 use firmware::trajectory::{MAX_TABLE, TrajectoryTable};
-use firmware::vision::cov_to_upper;
 use firmware::{Config, Controller, Inputs, JointState, VisionInput};
 use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
 use shared::Pose;
 use shared::kinematics::ArmModel;
+use shared::wire::cov::pack6;
 
 /// Joint configuration of the remote arm at tick `k` (a slow sinusoidal sweep).
 pub fn joints(k: u32) -> JointState {
@@ -69,7 +69,7 @@ pub fn setup(n: usize) -> (Controller, Vec<VisionInput>) {
             VisionInput::Upsert {
                 id: m as u16,
                 mean: p.to_array(),
-                cov_upper: cov_to_upper(&cov),
+                cov_upper: pack6(&cov),
             }
         })
         .collect();

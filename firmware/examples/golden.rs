@@ -24,10 +24,10 @@ use firmware::Config;
 use firmware::golden::{
     self, FORMAT, Header, Joints, MAGIC, MAX_VISION_PER_TICK, TableRow, TickRecord, VisionRecord,
 };
-use firmware::vision::cov_to_upper;
 use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 use shared::Pose;
 use shared::kinematics::ArmModel;
+use shared::wire::cov::pack6;
 
 const TICKS: u32 = 400;
 
@@ -90,7 +90,7 @@ fn frame(model: &ArmModel<f32>, k: u32, n: u16, out: &mut Vec<VisionRecord>) {
         out.push(VisionRecord::Upsert {
             id: m,
             mean,
-            cov_upper: cov_to_upper(&cov(1.0 + 0.1 * f32::from(m))),
+            cov_upper: pack6(&cov(1.0 + 0.1 * f32::from(m))),
         });
     }
 }
@@ -121,7 +121,7 @@ fn generate() -> (Header, Vec<TickRecord>) {
             TableRow {
                 t: u,
                 mean: p.to_array(),
-                cov_upper: cov_to_upper(&(cov(100.0) * (1.0 + u))),
+                cov_upper: pack6(&(cov(100.0) * (1.0 + u))),
             }
         })
         .collect();
@@ -145,7 +145,7 @@ fn generate() -> (Header, Vec<TickRecord>) {
             vision.push(VisionRecord::Upsert {
                 id: 9,
                 mean: x0.to_array(),
-                cov_upper: cov_to_upper(&bad),
+                cov_upper: pack6(&bad),
             });
         }
         if k == 250 {

@@ -24,7 +24,8 @@ use serde::{Deserialize, Serialize};
 use crate::config::Config;
 use crate::controller::{Controller, Inputs, JointState, Mode, Outputs, VisionInput};
 use crate::trajectory::MAX_TABLE;
-use crate::vision::{MAX_EXPERTS, cov_from_upper};
+use crate::vision::MAX_EXPERTS;
+use shared::wire::cov::unpack6;
 
 /// The blob's magic bytes.
 pub const MAGIC: [u8; 4] = *b"VFGS";
@@ -221,10 +222,7 @@ pub fn configure(c: &mut Controller, h: &Header) -> Result<(), GoldenError> {
     c.reset();
     c.clear_table();
     if !h.table.is_empty() {
-        let rows = h
-            .table
-            .iter()
-            .map(|r| (r.t, r.mean, cov_from_upper(&r.cov_upper)));
+        let rows = h.table.iter().map(|r| (r.t, r.mean, unpack6(&r.cov_upper)));
         c.load_table(1, rows).map_err(|_| GoldenError::BadTable)?;
     }
     Ok(())

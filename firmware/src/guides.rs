@@ -42,6 +42,7 @@
 
 use heapless::Vec;
 use nalgebra::{Matrix3, Vector3};
+use shared::wire::cov::unpack3;
 use shared::wire::table::{GUIDE_CAPACITY, GuideSample};
 
 use crate::config::{Config, GuideWeighting};
@@ -119,11 +120,6 @@ pub struct GuideTable {
     version: u16,
 }
 
-/// The symmetric 3×3 matrix of a row-major upper triangle `c00 c01 c02 c11 c12 c22`.
-pub fn cov3_from_upper(u: &[f32; 6]) -> Matrix3<f32> {
-    Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5])
-}
-
 impl GuideTable {
     /// Validates the decoded samples of a guide upload and builds the rail.
     ///
@@ -150,7 +146,7 @@ impl GuideTable {
             if knots.last().is_some_and(|k| g.s < k.s) {
                 return Err(GuideError::PhaseDecreasing { index });
             }
-            let cov = cov3_from_upper(&g.cov_upper);
+            let cov = unpack3::<f32>(&g.cov_upper);
             if cov.cholesky().is_none() {
                 return Err(GuideError::NotSpd { index });
             }

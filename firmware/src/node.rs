@@ -36,7 +36,8 @@ use crate::controller::{
 };
 use crate::guides::{GuideTable, MAX_GUIDES};
 use crate::trajectory::{MAX_TABLE, TrajectoryTable};
-use crate::vision::{MAX_EXPERTS, cov_from_upper};
+use crate::vision::MAX_EXPERTS;
+use shared::wire::cov::unpack6;
 
 /// Largest upload the node accepts (the largest table payload of any kind).
 pub const UPLOAD_CAPACITY: usize = table::TRAJECTORY_TABLE_MAX_LEN;
@@ -295,7 +296,7 @@ impl Node {
                         version,
                         self.samples
                             .iter()
-                            .map(|s| (s.t, s.mean, cov_from_upper(&s.cov_upper))),
+                            .map(|s| (s.t, s.mean, unpack6(&s.cov_upper))),
                     )
                     .map(|t| self.controller.set_table(t))
                     .map_err(|_| NackReason::DecodeFailed),

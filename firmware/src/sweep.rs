@@ -32,7 +32,8 @@ use shared::kinematics::ArmModel;
 use crate::config::Config;
 use crate::controller::{Controller, Inputs, JointState, VisionInput};
 use crate::trajectory::MAX_TABLE;
-use crate::vision::{MAX_EXPERTS, cov_to_upper};
+use crate::vision::MAX_EXPERTS;
+use shared::wire::cov::pack6;
 
 /// Expert counts of the sweep.
 pub const EXPERT_COUNTS: [usize; 4] = [1, 4, 16, 32];
@@ -234,7 +235,7 @@ impl Scenario {
             let _ = frame.push(VisionInput::Upsert {
                 id: m as u16,
                 mean,
-                cov_upper: cov_to_upper(&expert_cov(&mut rng)),
+                cov_upper: pack6(&expert_cov(&mut rng)),
             });
         }
         Some(Self { frame, variant })

@@ -15,6 +15,7 @@
 use heapless::Vec;
 use nalgebra::{Matrix6, Vector6};
 use shared::gaussian::estimate::{self, FrechetOptions};
+use shared::wire::cov::unpack6;
 use shared::{Gaussian, Pose, Tangent};
 
 use crate::config::Config;
@@ -118,7 +119,7 @@ impl ExpertSet {
         cov_upper: &[f32; 21],
     ) -> Result<(), ExpertError> {
         let pose = Pose::from_array(*mean).map_err(ExpertError::Invalid)?;
-        let cov = cov_from_upper(cov_upper);
+        let cov = unpack6(cov_upper);
         let n = self.n();
         // A tracked id (the camera re-sends them every frame), else the first spare slot;
         // `Gaussian::set` leaves the slot unchanged on an error.
@@ -191,33 +192,6 @@ impl ExpertSet {
 #[inline]
 fn age_s(now_us: u64, then_us: u64) -> f32 {
     now_us.saturating_sub(then_us) as f32 * 1e-6
-}
-
-/// The symmetric 6×6 matrix from its row-major upper triangle (21 values).
-pub fn cov_from_upper(u: &[f32; 21]) -> Matrix6<f32> {
-    let mut m = Matrix6::zeros();
-    let mut k = 0;
-    for i in 0..6 {
-        for j in i..6 {
-            m[(i, j)] = u[k];
-            m[(j, i)] = u[k];
-            k += 1;
-        }
-    }
-    m
-}
-
-/// The row-major upper triangle of a 6×6 matrix (inverse of [`cov_from_upper`]).
-pub fn cov_to_upper(m: &Matrix6<f32>) -> [f32; 21] {
-    let mut u = [0.0; 21];
-    let mut k = 0;
-    for i in 0..6 {
-        for j in i..6 {
-            u[k] = m[(i, j)];
-            k += 1;
-        }
-    }
-    u
 }
 
 /// The fade factor of an expert of age `age` (s): 1 while fresh, `e^{−(age − max_age)/τ}` after.

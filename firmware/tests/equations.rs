@@ -2,11 +2,12 @@
 #![allow(clippy::needless_range_loop)] // index loops read like the equations
 
 use firmware::config::Config;
-use firmware::vision::{self, ExpertSet, cov_to_upper};
+use firmware::vision::{self, ExpertSet};
 use firmware::{Controller, FixtureEnable, Inputs, JointState, VisionInput};
 use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
 use shared::Pose;
 use shared::kinematics::ArmModel;
+use shared::wire::cov::pack6;
 
 /// Gripper pointing down: 180° about x.
 fn down() -> UnitQuaternion<f32> {
@@ -24,7 +25,7 @@ fn diag(p: f32, r: f32) -> Matrix6<f32> {
 fn set(experts: &[(u16, Pose<f32>, Matrix6<f32>)]) -> ExpertSet {
     let mut s = ExpertSet::new();
     for (id, p, c) in experts {
-        s.upsert(*id, 0, &p.to_array(), &cov_to_upper(c)).unwrap();
+        s.upsert(*id, 0, &p.to_array(), &pack6(c)).unwrap();
     }
     s
 }
@@ -271,7 +272,7 @@ fn controller_fuses_vision_and_trajectory() {
     let vision_in = [VisionInput::Upsert {
         id: 9,
         mean: x_ee.to_array(),
-        cov_upper: cov_to_upper(&diag(1e-6, 1e-4)),
+        cov_upper: pack6(&diag(1e-6, 1e-4)),
     }];
     let inputs = Inputs {
         remote: Some(js),

@@ -5,9 +5,11 @@
 #![allow(clippy::needless_range_loop)] // index loops read like the matrix layout
 
 use firmware::Config;
-use firmware::vision::{Expert, ExpertError, ExpertSet, MAX_EXPERTS, cov_from_upper};
+use firmware::vision::{Expert, ExpertError, ExpertSet, MAX_EXPERTS};
 use heapless::Vec;
+use nalgebra::Matrix6;
 use proptest::prelude::*;
+use shared::wire::cov::{pack6, unpack6};
 use shared::{Gaussian, Pose};
 
 /// The previous implementation, verbatim in behaviour.
@@ -25,7 +27,7 @@ impl Reference {
         cu: &[f32; 21],
     ) -> Result<(), ExpertError> {
         let pose = Pose::from_array(*mean).map_err(ExpertError::Invalid)?;
-        let gaussian = Gaussian::new(pose, cov_from_upper(cu)).map_err(ExpertError::Invalid)?;
+        let gaussian = Gaussian::new(pose, unpack6(cu)).map_err(ExpertError::Invalid)?;
         let e = Expert {
             id,
             received_us: now_us,
@@ -74,14 +76,9 @@ fn cov_upper() -> impl Strategy<Value = [f32; 21]> {
         -1e-3f32..1e-3,
     )
         .prop_map(|(d, bad, off)| {
-            let mut u = [0.0f32; 21];
-            let mut k = 0;
-            for i in 0..6 {
-                for j in i..6 {
-                    u[k] = if i == j { d[i] } else { off * 1e-2 };
-                    k += 1;
-                }
-            }
+            let mut u = pack6(&Matrix6::from_fn(
+                |i, j| if i == j { d[i] } else { off * 1e-2 },
+            ));
             match bad % 8 {
                 0 => u[0] = -1.0,     // not positive definite
                 1 => u[3] = f32::NAN, // not finite

@@ -9,7 +9,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read like the equations
 
 use firmware::controller::flags;
-use firmware::guides::{GuideError, GuideTable, MAX_GUIDES, cov3_from_upper};
+use firmware::guides::{GuideError, GuideTable, MAX_GUIDES};
 use firmware::node::Node;
 use firmware::{Config, Controller, FixtureEnable, GuideWeighting, Inputs, JointState};
 use nalgebra::{Matrix3, Vector3};
@@ -17,6 +17,7 @@ use proptest::prelude::*;
 use shared::frame::Frame;
 use shared::kinematics::ArmModel;
 use shared::wire::codec::{Encoder, Reassembler};
+use shared::wire::cov::{pack3, unpack3};
 use shared::wire::messages::{
     Message, NackReason, TableKind, fixture_flags, status_flags, u16_to_unit,
 };
@@ -45,17 +46,6 @@ fn st(q: [f32; 7], dq: [f32; 7]) -> JointState {
     JointState { q, dq }
 }
 
-fn upper(c: &Matrix3<f32>) -> [f32; 6] {
-    [
-        c[(0, 0)],
-        c[(0, 1)],
-        c[(0, 2)],
-        c[(1, 1)],
-        c[(1, 2)],
-        c[(2, 2)],
-    ]
-}
-
 /// A straight rail from `a` to `b` with `n` samples and constant covariance `cov`.
 fn line(a: Vector3<f32>, b: Vector3<f32>, n: usize, cov: Matrix3<f32>) -> Vec<GuideSample> {
     (0..n)
@@ -67,7 +57,7 @@ fn line(a: Vector3<f32>, b: Vector3<f32>, n: usize, cov: Matrix3<f32>) -> Vec<Gu
                 s,
                 mean: [m.x, m.y, m.z],
                 dmean: [d.x, d.y, d.z],
-                cov_upper: upper(&cov),
+                cov_upper: pack3(&cov),
             }
         })
         .collect()
@@ -296,7 +286,7 @@ fn singular_rail_gives_finite_point_attraction() {
             s: i as f32 / 7.0,
             mean: [p.x, p.y, p.z],
             dmean: [0.0; 3],
-            cov_upper: upper(&(Matrix3::identity() * 1e-4)),
+            cov_upper: pack3(&(Matrix3::identity() * 1e-4)),
         })
         .collect();
     let mut c = controller(cfg(GuideWeighting::Soft));
@@ -356,7 +346,7 @@ fn hermite_rail_reproduces_a_cubic_and_its_derivative() {
     // Out of range phases clamp to the ends.
     assert_eq!(t.eval(-1.0).x, t.eval(0.0).x);
     assert_eq!(t.eval(2.0).x, t.eval(1.0).x);
-    let want = cov3_from_upper(&[1e-4, 0.0, 0.0, 2e-4, 0.0, 3e-4]);
+    let want = unpack3::<f32>(&[1e-4, 0.0, 0.0, 2e-4, 0.0, 3e-4]);
     assert!((t.eval(0.5).cov - want).norm() < 1e-10);
 }
 

@@ -6,8 +6,10 @@
 use firmware::controller::flags;
 use firmware::vision::MAX_EXPERTS;
 use firmware::{Config, Controller, Inputs, JointState, VisionInput};
+use nalgebra::{Matrix6, Vector6};
 use proptest::prelude::*;
 use shared::kinematics::ArmModel;
+use shared::wire::cov::pack6;
 
 /// Floats that include every kind of trouble.
 fn wild() -> impl Strategy<Value = f32> {
@@ -50,17 +52,8 @@ fn vision_input() -> impl Strategy<Value = VisionInput> {
                 q[3] / n,
             ]
         });
-    let good_cov = prop::array::uniform6(1e-9f32..1e-1).prop_map(|d| {
-        let mut u = [0.0f32; 21];
-        let mut k = 0;
-        for i in 0..6 {
-            for j in i..6 {
-                u[k] = if i == j { d[i] } else { 0.0 };
-                k += 1;
-            }
-        }
-        u
-    });
+    let good_cov = prop::array::uniform6(1e-9f32..1e-1)
+        .prop_map(|d| pack6(&Matrix6::from_diagonal(&Vector6::from(d))));
     let any_cov = prop::collection::vec(wild(), 21).prop_map(|v| {
         let mut u = [0.0f32; 21];
         u.copy_from_slice(&v);
@@ -176,10 +169,9 @@ proptest! {
 fn capacity_overflow_is_counted() {
     let model = ArmModel::<f32>::lwr4();
     let mut c = Controller::new(Config::default(), model, model).unwrap();
-    let mut u = [0.0f32; 21];
-    for (k, i) in [0usize, 6, 11, 15, 18, 20].iter().enumerate() {
-        u[*i] = if k < 3 { 1e-6 } else { 1e-4 };
-    }
+    let u = pack6(&Matrix6::from_diagonal(&Vector6::new(
+        1e-6, 1e-6, 1e-6, 1e-4, 1e-4, 1e-4,
+    )));
     let v: Vec<VisionInput> = (0..40u16)
         .map(|id| VisionInput::Upsert {
             id,

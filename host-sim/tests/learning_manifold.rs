@@ -233,15 +233,7 @@ fn cubesat_table_reaches_the_firmware_decoder() {
     // Every sample is a valid f32 Gaussian for the firmware.
     for s in &table {
         let pose = shared::Pose::<f32>::from_array(s.mean).unwrap();
-        let mut c = nalgebra::Matrix6::<f32>::zeros();
-        let mut k = 0;
-        for i in 0..6 {
-            for j in i..6 {
-                c[(i, j)] = s.cov_upper[k];
-                c[(j, i)] = s.cov_upper[k];
-                k += 1;
-            }
-        }
+        let c = shared::wire::cov::unpack6::<f32>(&s.cov_upper);
         shared::Gaussian::new(pose, c).expect("SPD in f32");
     }
     // The protocol's versioned, CRC-checked upload into the controller's receiver.

@@ -28,9 +28,9 @@ mod image {
     use firmware::config::Config;
     use firmware::golden::{MAX_VISION_PER_TICK, TableRow};
     use firmware::trajectory::{MAX_TABLE, TrajectoryTable};
-    use firmware::vision::cov_from_upper;
     use firmware::{Controller, Inputs, JointState, Outputs, VisionInput};
     use shared::kinematics::ArmModel;
+    use shared::wire::cov::unpack6;
 
     /// What the "hardware" delivers each tick. Never initialised by the program: from the
     /// optimiser's point of view every field can hold anything (read through volatile loads).
@@ -84,7 +84,7 @@ mod image {
                 let n = (vread(unsafe { addr_of!((*mb).n_rows) }) as usize).min(MAX_TABLE);
                 let rows = (0..n).map(|i| {
                     let r: TableRow = vread(unsafe { addr_of!((*mb).rows[i]) });
-                    (r.t, r.mean, cov_from_upper(&r.cov_upper))
+                    (r.t, r.mean, unpack6(&r.cov_upper))
                 });
                 if let Ok(t) = TrajectoryTable::from_samples(1, rows) {
                     c.set_table(t);

@@ -51,16 +51,7 @@ impl VisionSource for PerceptionVision {
         t_s: f64,
         rng: &mut ChaCha8Rng,
     ) -> anyhow::Result<Vec<Expert>> {
-        Ok(self
-            .0
-            .step(x_ee, t_s, rng)
-            .into_iter()
-            .map(|e| Expert {
-                id: e.id,
-                mean: e.mean,
-                cov: e.cov,
-            })
-            .collect())
+        Ok(self.0.step(x_ee, t_s, rng))
     }
 }
 

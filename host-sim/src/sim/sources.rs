@@ -8,8 +8,7 @@
 //! impl VisionSource for perception::Pipeline {
 //!     fn name(&self) -> String { "perception".into() }
 //!     fn step(&mut self, x_ee: &Pose<f64>, t_s: f64, rng: &mut ChaCha8Rng) -> anyhow::Result<Vec<Expert>> {
-//!         Ok(perception::Pipeline::step(self, x_ee, t_s, rng).into_iter()
-//!             .map(|e| Expert { id: e.id, mean: e.mean, cov: e.cov }).collect())
+//!         Ok(perception::Pipeline::step(self, x_ee, t_s, rng))
 //!     }
 //! }
 //! ```
@@ -28,16 +27,9 @@ use serde::Deserialize;
 use shared::Pose;
 use shared::wire::table::{TrajectorySample, TrajectoryTable, decode_table};
 
-/// One vision expert: a Gaussian on R³×S³ (seed 000 eq. (4), Alg. 1).
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Expert {
-    /// Tracking identifier.
-    pub id: u16,
-    /// Mean pose (TCP pose that mates with the connector), remote frame.
-    pub mean: Pose<f64>,
-    /// 6×6 tangent-space covariance.
-    pub cov: Matrix6<f64>,
-}
+/// One vision expert: the perception pipeline's type (one definition for the pipeline, the
+/// file replay and the runner).
+pub use crate::perception::Expert;
 
 /// A camera + detector: called once per camera frame with the remote TCP pose.
 pub trait VisionSource {
@@ -208,32 +200,8 @@ impl TrajectorySource for FileTrajectory {
     }
 }
 
-/// Upper triangle (row-major) of a symmetric 6×6 matrix, as the wire carries it.
-pub fn cov_upper(c: &Matrix6<f64>) -> [f32; 21] {
-    let mut out = [0.0f32; 21];
-    let mut k = 0;
-    for i in 0..6 {
-        for j in i..6 {
-            out[k] = c[(i, j)] as f32;
-            k += 1;
-        }
-    }
-    out
-}
-
-/// The full matrix from the wire's upper triangle.
-pub fn cov_from_upper(u: &[f32; 21]) -> Matrix6<f64> {
-    let mut m = Matrix6::zeros();
-    let mut k = 0;
-    for i in 0..6 {
-        for j in i..6 {
-            m[(i, j)] = f64::from(u[k]);
-            m[(j, i)] = f64::from(u[k]);
-            k += 1;
-        }
-    }
-    m
-}
+// The wire's covariance packing under the names the runner calls it by.
+pub(crate) use shared::wire::cov::{pack6 as cov_upper, unpack6 as cov_from_upper};
 
 #[cfg(test)]
 mod tests {
@@ -293,11 +261,5 @@ mod tests {
             .unwrap();
         assert_eq!(a, samples);
         assert_eq!(b, samples);
-    }
-
-    #[test]
-    fn cov_upper_round_trip() {
-        let m = Matrix6::from_fn(|i, j| (i.min(j) * 7 + i.max(j)) as f64);
-        assert_eq!(cov_from_upper(&cov_upper(&m)), m);
     }
 }
