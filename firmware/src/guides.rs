@@ -42,6 +42,7 @@
 
 use heapless::Vec;
 use nalgebra::{Matrix3, Vector3};
+use shared::gaussian::LN_2PI;
 use shared::wire::cov::unpack3;
 use shared::wire::table::{GUIDE_CAPACITY, GuideSample};
 
@@ -49,9 +50,6 @@ use crate::config::{Config, GuideWeighting};
 
 /// Number of guides in the library (the wire's guide indices `0..MAX_GUIDES`).
 pub const MAX_GUIDES: usize = shared::wire::messages::MAX_GUIDES as usize;
-
-/// `ln(2π)`, for the normalised density eq. (15).
-const LN_2PI: f32 = 1.837_877_1;
 
 /// Gauss–Newton steps of the projection refinement (quadratic convergence near the rail;
 /// three steps bring a straight segment to machine precision after the first).
@@ -516,7 +514,8 @@ impl GuideLibrary {
                     report.h = libm::expf(-0.5 * m2);
                     if sl.presence > 0.0 {
                         // ln(a_n g_n), g of eq. (15) with D = 3.
-                        let lg = libm::logf(sl.presence) - 0.5 * (m2 + log_det + 3.0 * LN_2PI);
+                        let lg =
+                            libm::logf(sl.presence) - 0.5 * (m2 + log_det + 3.0 * LN_2PI as f32);
                         max_log = max_log.max(lg);
                         if let Some(t) = terms.get_mut(i) {
                             *t = Some((lg, report.h, f));
