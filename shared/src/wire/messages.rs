@@ -569,5 +569,5 @@ const _: () = assert!(Sync::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(JointState::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TorqueCommand::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(Status::POSTCARD_MAX_SIZE <= FD);
-// The multi-frame message fits the fragmentation layer; see `codec::MAX_STREAM_LEN`.
-const _: () = assert!(VisionExpert::POSTCARD_MAX_SIZE + 4 <= super::codec::MAX_STREAM_LEN);
+// That the multi-frame message fits the fragmentation layer is asserted in `codec`, which
+// depends on this module (not the other way round).
