@@ -20,14 +20,13 @@
 
 use std::path::PathBuf;
 
-use firmware::Config;
-use firmware::golden::{
-    self, FORMAT, Header, Joints, MAGIC, MAX_VISION_PER_TICK, TableRow, TickRecord, VisionRecord,
-};
+use firmware::golden::{self, FORMAT, Header, MAGIC, MAX_VISION_PER_TICK, TickRecord};
+use firmware::{Config, JointState, VisionInput};
 use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 use shared::Pose;
 use shared::kinematics::ArmModel;
 use shared::wire::cov::pack6;
+use shared::wire::table::TrajectorySample;
 
 const TICKS: u32 = 400;
 
@@ -45,12 +44,12 @@ fn joints(k: u32) -> [f32; 7] {
     ]
 }
 
-fn state(k: u32, offset: f32) -> Joints {
+fn state(k: u32, offset: f32) -> JointState {
     let q0 = joints(k);
     let q1 = joints(k + 1);
     let q = core::array::from_fn(|i| q0[i] + offset * (i as f32 - 3.0) / 3.0);
     let dq = core::array::from_fn(|i| (q1[i] - q0[i]) * 1e3);
-    Joints { q, dq }
+    JointState { q, dq }
 }
 
 fn cov(scale: f32) -> Matrix6<f32> {
@@ -67,7 +66,7 @@ fn cov(scale: f32) -> Matrix6<f32> {
     })
 }
 
-fn frame(model: &ArmModel<f32>, k: u32, n: u16, out: &mut Vec<VisionRecord>) {
+fn frame(model: &ArmModel<f32>, k: u32, n: u16, out: &mut Vec<VisionInput>) {
     let x_ee = model.fk(&joints(k));
     for m in 0..n {
         let a = f32::from(m) * 2.399 + k as f32 * 1e-3;
@@ -87,7 +86,7 @@ fn frame(model: &ArmModel<f32>, k: u32, n: u16, out: &mut Vec<VisionRecord>) {
                 *c = -*c;
             }
         }
-        out.push(VisionRecord::Upsert {
+        out.push(VisionInput::Upsert {
             id: m,
             mean,
             cov_upper: pack6(&cov(1.0 + 0.1 * f32::from(m))),
@@ -118,7 +117,7 @@ fn generate() -> (Header, Vec<TickRecord>) {
                 x0.position + Vector3::new(0.1, 0.05, -0.15) * u - Vector3::new(0.0, 0.0, -0.05),
                 UnitQuaternion::from_scaled_axis(axis * (0.5 * u)) * x0.orientation,
             );
-            TableRow {
+            TrajectorySample {
                 t: u,
                 mean: p.to_array(),
                 cov_upper: pack6(&(cov(100.0) * (1.0 + u))),
@@ -139,24 +138,24 @@ fn generate() -> (Header, Vec<TickRecord>) {
             frame(&model, k, if k >= 250 { 12 } else { 6 }, &mut vision);
         }
         if k == 138 {
-            vision.push(VisionRecord::Remove { id: 3 });
+            vision.push(VisionInput::Remove { id: 3 });
             let mut bad = cov(1.0);
             bad[(0, 0)] = -1.0;
-            vision.push(VisionRecord::Upsert {
+            vision.push(VisionInput::Upsert {
                 id: 9,
                 mean: x0.to_array(),
                 cov_upper: pack6(&bad),
             });
         }
         if k == 250 {
-            vision.insert(0, VisionRecord::Clear);
+            vision.insert(0, VisionInput::Clear);
         }
         assert!(vision.len() <= MAX_VISION_PER_TICK);
         let offset = if (350..372).contains(&k) { 0.25 } else { 0.005 };
         let mut remote = Some(state(k, 0.0));
         let input = if k < 5 { None } else { Some(state(k, offset)) };
         if k == 300 {
-            remote = Some(Joints {
+            remote = Some(JointState {
                 q: [f32::NAN; 7],
                 dq: [0.0; 7],
             });

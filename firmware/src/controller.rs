@@ -22,6 +22,7 @@
 
 use heapless::Vec;
 use nalgebra::{Matrix6, SVector, Vector6};
+use serde::{Deserialize, Serialize};
 use shared::Pose;
 use shared::gaussian::product;
 use shared::kinematics::ArmModel;
@@ -33,8 +34,8 @@ use crate::teleop::{self, ArmState};
 use crate::trajectory::{self, TrajectoryTable};
 use crate::vision::{self, ExpertError, ExpertSet, MAX_COMPONENTS};
 
-/// One arm's joint measurement.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One arm's joint measurement. serde: the golden scenario records it (postcard).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct JointState {
     /// Joint positions (rad).
     pub q: [f32; 7],
@@ -49,7 +50,8 @@ impl JointState {
 }
 
 /// An update of the vision expert set, as decoded from the camera computer's messages.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// serde: the golden scenario records it (postcard).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub enum VisionInput {
     /// Insert or replace expert `id`: mean `[x, y, z, qw, qx, qy, qz]`, Σ as row-major upper triangle.
     Upsert {

@@ -26,6 +26,7 @@ use crate::controller::{Controller, Inputs, JointState, Mode, Outputs, VisionInp
 use crate::trajectory::MAX_TABLE;
 use crate::vision::MAX_EXPERTS;
 use shared::wire::cov::unpack6;
+use shared::wire::table::TrajectorySample;
 
 /// The blob's magic bytes.
 pub const MAGIC: [u8; 4] = *b"VFGS";
@@ -33,17 +34,6 @@ pub const MAGIC: [u8; 4] = *b"VFGS";
 pub const FORMAT: u16 = 1;
 /// Vision updates one tick record can hold (a camera frame of every expert plus removals).
 pub const MAX_VISION_PER_TICK: usize = MAX_EXPERTS + 8;
-
-/// One row of the trajectory table, in the wire layout.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct TableRow {
-    /// Normalised time.
-    pub t: f32,
-    /// Mean `[x, y, z, qw, qx, qy, qz]`.
-    pub mean: [f32; 7],
-    /// Row-major upper triangle of Σ.
-    pub cov_upper: [f32; 21],
-}
 
 /// The blob header.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -55,57 +45,9 @@ pub struct Header {
     /// The controller configuration.
     pub config: Config,
     /// The trajectory table (empty: none installed).
-    pub table: Vec<TableRow, MAX_TABLE>,
+    pub table: Vec<TrajectorySample, MAX_TABLE>,
     /// Number of [`TickRecord`]s that follow.
     pub ticks: u32,
-}
-
-/// A joint state in the blob.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Joints {
-    /// Positions (rad).
-    pub q: [f32; 7],
-    /// Velocities (rad/s).
-    pub dq: [f32; 7],
-}
-
-/// A vision update in the blob (mirrors [`VisionInput`]).
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub enum VisionRecord {
-    /// [`VisionInput::Upsert`].
-    Upsert {
-        /// Track id.
-        id: u16,
-        /// Mean pose.
-        mean: [f32; 7],
-        /// Upper triangle of Σ.
-        cov_upper: [f32; 21],
-    },
-    /// [`VisionInput::Remove`].
-    Remove {
-        /// Track id.
-        id: u16,
-    },
-    /// [`VisionInput::Clear`].
-    Clear,
-}
-
-impl From<VisionRecord> for VisionInput {
-    fn from(v: VisionRecord) -> Self {
-        match v {
-            VisionRecord::Upsert {
-                id,
-                mean,
-                cov_upper,
-            } => VisionInput::Upsert {
-                id,
-                mean,
-                cov_upper,
-            },
-            VisionRecord::Remove { id } => VisionInput::Remove { id },
-            VisionRecord::Clear => VisionInput::Clear,
-        }
-    }
 }
 
 /// The inputs of one tick.
@@ -114,11 +56,11 @@ pub struct TickRecord {
     /// Controller time (µs).
     pub now_us: u64,
     /// Remote arm joint state, if one arrived.
-    pub remote: Option<Joints>,
+    pub remote: Option<JointState>,
     /// Input device joint state, if one arrived.
-    pub input: Option<Joints>,
+    pub input: Option<JointState>,
     /// Vision updates of this tick, in order.
-    pub vision: Vec<VisionRecord, MAX_VISION_PER_TICK>,
+    pub vision: Vec<VisionInput, MAX_VISION_PER_TICK>,
 }
 
 /// Why a blob could not be replayed.
@@ -228,21 +170,12 @@ pub fn configure(c: &mut Controller, h: &Header) -> Result<(), GoldenError> {
     Ok(())
 }
 
-/// The [`Inputs`] of a record (`vision` is the caller's buffer, filled here).
-pub fn inputs_of<'a>(
-    rec: &TickRecord,
-    vision: &'a mut Vec<VisionInput, MAX_VISION_PER_TICK>,
-) -> Inputs<'a> {
-    vision.clear();
-    for v in &rec.vision {
-        // Same capacity on both sides: cannot fail.
-        let _ = vision.push((*v).into());
-    }
-    let js = |j: &Joints| JointState { q: j.q, dq: j.dq };
+/// The [`Inputs`] of a record.
+pub fn inputs_of(rec: &TickRecord) -> Inputs<'_> {
     Inputs {
-        remote: rec.remote.as_ref().map(js),
-        input: rec.input.as_ref().map(js),
-        vision: vision.as_slice(),
+        remote: rec.remote,
+        input: rec.input,
+        vision: rec.vision.as_slice(),
     }
 }
 
@@ -267,12 +200,11 @@ pub fn replay_with(
         flags_seen: 0,
         running_ticks: 0,
     };
-    let mut vision = Vec::new();
     for _ in 0..header.ticks {
         let (rec, r) =
             postcard::take_from_bytes::<TickRecord>(rest).map_err(|_| GoldenError::Decode)?;
         rest = r;
-        let inputs = inputs_of(&rec, &mut vision);
+        let inputs = inputs_of(&rec);
         let out = step(c, rec.now_us, &inputs);
         hash_outputs(&mut h, &out);
         s.ticks += 1;

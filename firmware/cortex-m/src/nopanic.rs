@@ -26,11 +26,12 @@ mod image {
 
     use cortex_m_rt::entry;
     use firmware::config::Config;
-    use firmware::golden::{MAX_VISION_PER_TICK, TableRow};
+    use firmware::golden::MAX_VISION_PER_TICK;
     use firmware::trajectory::{MAX_TABLE, TrajectoryTable};
     use firmware::{Controller, Inputs, JointState, Outputs, VisionInput};
     use shared::kinematics::ArmModel;
     use shared::wire::cov::unpack6;
+    use shared::wire::table::TrajectorySample;
 
     /// What the "hardware" delivers each tick. Never initialised by the program: from the
     /// optimiser's point of view every field can hold anything (read through volatile loads).
@@ -44,7 +45,7 @@ mod image {
         vision: [VisionInput; MAX_VISION_PER_TICK],
         config: Config,
         n_rows: u32,
-        rows: [TableRow; MAX_TABLE],
+        rows: [TrajectorySample; MAX_TABLE],
     }
 
     static mut MAILBOX: MaybeUninit<Mailbox> = MaybeUninit::uninit();
@@ -83,7 +84,7 @@ mod image {
             if flags & 2 != 0 {
                 let n = (vread(unsafe { addr_of!((*mb).n_rows) }) as usize).min(MAX_TABLE);
                 let rows = (0..n).map(|i| {
-                    let r: TableRow = vread(unsafe { addr_of!((*mb).rows[i]) });
+                    let r: TrajectorySample = vread(unsafe { addr_of!((*mb).rows[i]) });
                     (r.t, r.mean, unpack6(&r.cov_upper))
                 });
                 if let Ok(t) = TrajectoryTable::from_samples(1, rows) {
