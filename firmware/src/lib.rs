@@ -15,8 +15,11 @@
 //! | [`safety`] | non-finite guards, saturation, rate limit | — |
 //! | [`node`] | the controller as a CAN node: wire messages ⇄ ticks, uploads, status | — |
 //! | [`hal`] | the seams to hardware: CAN bus and clock | — |
-//! | [`golden`] | the recorded golden scenario: replay and a hash of every output bit | — |
-//! | [`sweep`] | the worst-case timing workloads (host callgrind and Cortex-M images) | — |
+//!
+//! Behind the feature `workloads` (off by default; the Cortex-M image, the tests, examples and
+//! benches enable it), two workloads that drive the controller but are not part of it:
+//! `golden` (the recorded golden scenario: replay and a hash of every output bit) and `sweep`
+//! (the worst-case timing workloads of the host callgrind count and the Cortex-M images).
 #![no_std]
 #![deny(missing_docs)]
 #![forbid(unsafe_code)]
@@ -26,11 +29,13 @@ pub mod config {
     pub use shared::config::*;
 }
 pub mod controller;
+#[cfg(feature = "workloads")]
 pub mod golden;
 pub mod guides;
 pub mod hal;
 pub mod node;
 pub mod safety;
+#[cfg(feature = "workloads")]
 pub mod sweep;
 pub mod teleop;
 pub mod trajectory;
