@@ -28,19 +28,19 @@ use shared::wire::codec::{Encoder, Reassembler};
 use shared::wire::messages::{
     self, Message, NackReason, NodeState, TableKind, TableNack, fixture_flags, status_flags,
 };
-use shared::wire::table::{self, GuideSample, TableReceiver, TrajectorySample};
+use shared::wire::table::{self, TableReceiver};
 use shared::wire::{Arm, NodeRole, WireCounters};
 
 use crate::controller::{
     Controller, INIT_EXPERT_ID, Inputs, JointState, Mode, Outputs, VisionInput, flags,
 };
 use crate::guides::{GuideTable, MAX_GUIDES};
-use crate::trajectory::{MAX_TABLE, TrajectoryTable};
+use crate::trajectory::TrajectoryTable;
 use crate::vision::MAX_EXPERTS;
 use shared::wire::cov::unpack6;
 
 /// Largest upload the node accepts (the largest table payload of any kind).
-pub const UPLOAD_CAPACITY: usize = table::TRAJECTORY_TABLE_MAX_LEN;
+pub const UPLOAD_CAPACITY: usize = table::RECEIVER_CAPACITY;
 
 /// Vision updates queued for one tick (a full camera frame plus removals).
 const VISION_QUEUE: usize = MAX_EXPERTS * 2;
@@ -92,8 +92,8 @@ pub struct Node {
     encoder: Encoder,
     upload: TableReceiver<UPLOAD_CAPACITY>,
     upload_kind: Option<TableKind>,
-    samples: Vec<TrajectorySample, MAX_TABLE>,
-    guide_samples: Vec<GuideSample, { table::GUIDE_CAPACITY }>,
+    samples: table::TrajectoryTable,
+    guide_samples: table::GuideTable,
     pending: [Option<(u32, JointState)>; 2],
     staged: Vec<messages::VisionExpert, MAX_EXPERTS>,
     staged_stamp: Option<u64>,
@@ -502,7 +502,7 @@ impl Node {
 /// a zero-sample table. The guide in use changes only on success.
 fn commit_guide(
     controller: &mut Controller,
-    samples: &mut Vec<GuideSample, { table::GUIDE_CAPACITY }>,
+    samples: &mut table::GuideTable,
     index: usize,
     version: u16,
     bytes: &[u8],

@@ -16,8 +16,9 @@ use heapless::Vec;
 use nalgebra::Matrix6;
 use shared::{Gaussian, MathError, Pose};
 
-/// Capacity of a trajectory table (GMR samples `D`).
-pub const MAX_TABLE: usize = 64;
+/// Capacity of a trajectory table (GMR samples `D`): the wire's, so every table that decodes
+/// fits.
+pub const MAX_TABLE: usize = shared::wire::table::TRAJECTORY_CAPACITY;
 
 /// One GMR sample of the table.
 #[derive(Debug, Clone, Copy)]
