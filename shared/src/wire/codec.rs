@@ -30,7 +30,7 @@ use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
-use super::ids::MessageKind;
+use super::ids::{MessageKind, message_table};
 use super::layout;
 use super::messages::{
     GuideTelemetry, Message, TableAck, TableBegin, TableChunk, TableCommit, TableNack, Telemetry,
@@ -63,26 +63,27 @@ pub enum Framing {
     Fragmented(usize),
 }
 
-/// The worst-case postcard size of a kind (its [`MaxSize`]); 0 for fixed layouts.
-pub const fn max_postcard_len(kind: MessageKind) -> usize {
-    match kind {
-        MessageKind::Sync
-        | MessageKind::TorqueCommand(_)
-        | MessageKind::JointState(_)
-        | MessageKind::Status(_) => 0,
-        MessageKind::VisionExpert => VisionExpert::POSTCARD_MAX_SIZE,
-        MessageKind::VisionFrameEnd => VisionFrameEnd::POSTCARD_MAX_SIZE,
-        MessageKind::VisionRemove => VisionRemove::POSTCARD_MAX_SIZE,
-        MessageKind::VisionClear => VisionClear::POSTCARD_MAX_SIZE,
-        MessageKind::Telemetry => Telemetry::POSTCARD_MAX_SIZE,
-        MessageKind::GuideTelemetry => GuideTelemetry::POSTCARD_MAX_SIZE,
-        MessageKind::TableBegin => TableBegin::POSTCARD_MAX_SIZE,
-        MessageKind::TableChunk => TableChunk::POSTCARD_MAX_SIZE,
-        MessageKind::TableCommit => TableCommit::POSTCARD_MAX_SIZE,
-        MessageKind::TableAck => TableAck::POSTCARD_MAX_SIZE,
-        MessageKind::TableNack => TableNack::POSTCARD_MAX_SIZE,
-    }
+/// The worst-case postcard size of one table line's payload; 0 for a fixed layout.
+macro_rules! postcard_max {
+    (fixed $name:ident) => {
+        0
+    };
+    (postcard $name:ident) => {
+        $name::POSTCARD_MAX_SIZE
+    };
 }
+
+macro_rules! max_postcard_len {
+    ($( $name:ident $(($param:ident $field:ident))? = $base:ident => $sender:expr, $encoding:ident; )*) => {
+        /// The worst-case postcard size of a kind (its [`MaxSize`]); 0 for fixed layouts.
+        pub const fn max_postcard_len(kind: MessageKind) -> usize {
+            match kind {
+                $( MessageKind::$name { .. } => postcard_max!($encoding $name), )*
+            }
+        }
+    };
+}
+message_table!(max_postcard_len);
 
 /// Fragments needed for `postcard_len` bytes of message (plus the CRC).
 pub const fn fragments_for(postcard_len: usize) -> usize {
@@ -119,60 +120,60 @@ fn postcard_err(e: postcard::Error) -> WireError {
     }
 }
 
-/// Serialises the postcard-encoded payload of `msg` into `buf`; returns its length.
-fn to_postcard(msg: &Message, buf: &mut [u8]) -> Result<usize, WireError> {
-    fn put<T: Serialize>(v: &T, buf: &mut [u8]) -> Result<usize, WireError> {
-        postcard::to_slice(v, buf)
-            .map(|s| s.len())
-            .map_err(|_| WireError::Encode)
-    }
-    match msg {
-        Message::Telemetry(m) => put(m, buf),
-        Message::GuideTelemetry(m) => put(m, buf),
-        Message::VisionExpert(m) => put(m, buf),
-        Message::VisionFrameEnd(m) => put(m, buf),
-        Message::VisionRemove(m) => put(m, buf),
-        Message::VisionClear(m) => put(m, buf),
-        Message::TableBegin(m) => put(m, buf),
-        Message::TableChunk(m) => put(m, buf),
-        Message::TableCommit(m) => put(m, buf),
-        Message::TableAck(m) => put(m, buf),
-        Message::TableNack(m) => put(m, buf),
-        Message::Sync(_)
-        | Message::JointState(_)
-        | Message::TorqueCommand(_)
-        | Message::Status(_) => Err(WireError::Encode),
-    }
+/// `put(m, buf)` for a postcard table line, `Err(Encode)` for a fixed layout.
+macro_rules! put_postcard {
+    (fixed $put:ident $m:ident $buf:ident) => {{
+        let _ = ($m, $buf);
+        Err(WireError::Encode)
+    }};
+    (postcard $put:ident $m:ident $buf:ident) => {
+        $put($m, $buf)
+    };
 }
 
-/// Parses the postcard payload of `kind` from the front of `bytes`; returns the message and
-/// the bytes it used.
-fn from_postcard(kind: MessageKind, bytes: &[u8]) -> Result<(Message, usize), WireError> {
-    fn take<'a, T: Deserialize<'a>>(
-        bytes: &'a [u8],
-        wrap: fn(T) -> Message,
-    ) -> Result<(Message, usize), WireError> {
-        let (v, rest) = postcard::take_from_bytes::<T>(bytes).map_err(postcard_err)?;
-        Ok((wrap(v), bytes.len().saturating_sub(rest.len())))
-    }
-    match kind {
-        MessageKind::Telemetry => take(bytes, Message::Telemetry),
-        MessageKind::GuideTelemetry => take(bytes, Message::GuideTelemetry),
-        MessageKind::VisionExpert => take(bytes, Message::VisionExpert),
-        MessageKind::VisionFrameEnd => take(bytes, Message::VisionFrameEnd),
-        MessageKind::VisionRemove => take(bytes, Message::VisionRemove),
-        MessageKind::VisionClear => take(bytes, Message::VisionClear),
-        MessageKind::TableBegin => take(bytes, Message::TableBegin),
-        MessageKind::TableChunk => take(bytes, Message::TableChunk),
-        MessageKind::TableCommit => take(bytes, Message::TableCommit),
-        MessageKind::TableAck => take(bytes, Message::TableAck),
-        MessageKind::TableNack => take(bytes, Message::TableNack),
-        MessageKind::Sync
-        | MessageKind::TorqueCommand(_)
-        | MessageKind::JointState(_)
-        | MessageKind::Status(_) => Err(WireError::UnknownId),
-    }
+/// `take(bytes, Message::Name)` for a postcard table line, `Err(UnknownId)` for a fixed
+/// layout.
+macro_rules! take_postcard {
+    (fixed $take:ident $bytes:ident $name:ident) => {{
+        let _ = $bytes;
+        Err(WireError::UnknownId)
+    }};
+    (postcard $take:ident $bytes:ident $name:ident) => {
+        $take($bytes, Message::$name)
+    };
 }
+
+macro_rules! postcard_codec {
+    ($( $name:ident $(($param:ident $field:ident))? = $base:ident => $sender:expr, $encoding:ident; )*) => {
+        /// Serialises the postcard-encoded payload of `msg` into `buf`; returns its length.
+        fn to_postcard(msg: &Message, buf: &mut [u8]) -> Result<usize, WireError> {
+            fn put<T: Serialize>(v: &T, buf: &mut [u8]) -> Result<usize, WireError> {
+                postcard::to_slice(v, buf)
+                    .map(|s| s.len())
+                    .map_err(|_| WireError::Encode)
+            }
+            match msg {
+                $( Message::$name(m) => put_postcard!($encoding put m buf), )*
+            }
+        }
+
+        /// Parses the postcard payload of `kind` from the front of `bytes`; returns the message
+        /// and the bytes it used.
+        fn from_postcard(kind: MessageKind, bytes: &[u8]) -> Result<(Message, usize), WireError> {
+            fn take<'a, T: Deserialize<'a>>(
+                bytes: &'a [u8],
+                wrap: fn(T) -> Message,
+            ) -> Result<(Message, usize), WireError> {
+                let (v, rest) = postcard::take_from_bytes::<T>(bytes).map_err(postcard_err)?;
+                Ok((wrap(v), bytes.len().saturating_sub(rest.len())))
+            }
+            match kind {
+                $( MessageKind::$name { .. } => take_postcard!($encoding take bytes $name), )*
+            }
+        }
+    };
+}
+message_table!(postcard_codec);
 
 /// Checks the semantic validity every decoded message must have.
 fn validate(msg: Message) -> Result<Message, WireError> {

@@ -166,137 +166,151 @@ pub const fn status(node: NodeRole) -> u16 {
     STATUS_BASE + node as u16
 }
 
-/// What kind of message an identifier carries (the identifier, without the payload).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
-#[non_exhaustive]
-pub enum MessageKind {
-    /// [`SYNC`]
-    Sync,
-    /// [`TORQUE_BASE`] + arm
-    TorqueCommand(Arm),
-    /// [`JOINT_STATE_BASE`] + arm
-    JointState(Arm),
-    /// [`VISION_EXPERT`]
-    VisionExpert,
-    /// [`VISION_FRAME_END`]
-    VisionFrameEnd,
-    /// [`VISION_REMOVE`]
-    VisionRemove,
-    /// [`VISION_CLEAR`]
-    VisionClear,
-    /// [`STATUS_BASE`] + node
-    Status(NodeRole),
-    /// [`TELEMETRY`]
-    Telemetry,
-    /// [`GUIDE_TELEMETRY`]
-    GuideTelemetry,
-    /// [`TABLE_BEGIN`]
-    TableBegin,
-    /// [`TABLE_CHUNK`]
-    TableChunk,
-    /// [`TABLE_COMMIT`]
-    TableCommit,
-    /// [`TABLE_ACK`]
-    TableAck,
-    /// [`TABLE_NACK`]
-    TableNack,
+/// The protocol's messages, listed once: every list of messages (the [`MessageKind`] enum,
+/// its identifiers and senders, [`crate::wire::Message`] and [`crate::wire::Message::kind`],
+/// the codec's framings) is generated from this table by handing it to a generator macro
+/// (`message_table!(generator)`), so a new message is one line here plus its payload type.
+///
+/// One line per message, in the variant order of [`crate::wire::Message`] (its serde order):
+/// `Name(Param field)? = ID => sender, encoding;` — `Name` is the kind's variant and the
+/// payload type, `Param field` a per-arm / per-node parameter (the payload's `field`, and
+/// `ID + field.index()` the identifier), `sender` the one role allowed to send it, `encoding`
+/// `fixed` (a [`crate::wire::layout`]) or `postcard`.
+macro_rules! message_table {
+    ($generator:ident) => {
+        $generator! {
+            Sync = SYNC => NodeRole::Controller, fixed;
+            JointState(Arm arm) = JOINT_STATE_BASE => NodeRole::drives_of(arm), fixed;
+            TorqueCommand(Arm arm) = TORQUE_BASE => NodeRole::Controller, fixed;
+            Status(NodeRole node) = STATUS_BASE => node, fixed;
+            Telemetry = TELEMETRY => NodeRole::Controller, postcard;
+            GuideTelemetry = GUIDE_TELEMETRY => NodeRole::Controller, postcard;
+            VisionExpert = VISION_EXPERT => NodeRole::Perception, postcard;
+            VisionFrameEnd = VISION_FRAME_END => NodeRole::Perception, postcard;
+            VisionRemove = VISION_REMOVE => NodeRole::Perception, postcard;
+            VisionClear = VISION_CLEAR => NodeRole::Perception, postcard;
+            TableBegin = TABLE_BEGIN => NodeRole::Host, postcard;
+            TableChunk = TABLE_CHUNK => NodeRole::Host, postcard;
+            TableCommit = TABLE_COMMIT => NodeRole::Host, postcard;
+            TableAck = TABLE_ACK => NodeRole::Controller, postcard;
+            TableNack = TABLE_NACK => NodeRole::Controller, postcard;
+        }
+    };
+}
+pub(crate) use message_table;
+
+/// Kinds a table line stands for: 1, or one per value of its parameter.
+macro_rules! kinds_of_line {
+    () => {
+        1
+    };
+    ($param:ident) => {
+        $param::ALL.len()
+    };
 }
 
-impl MessageKind {
-    /// Every kind, one per identifier in use (for tables and exhaustive tests).
-    pub const ALL: [MessageKind; 21] = [
-        MessageKind::Sync,
-        MessageKind::TorqueCommand(Arm::Remote),
-        MessageKind::TorqueCommand(Arm::Input),
-        MessageKind::JointState(Arm::Remote),
-        MessageKind::JointState(Arm::Input),
-        MessageKind::VisionExpert,
-        MessageKind::VisionFrameEnd,
-        MessageKind::VisionRemove,
-        MessageKind::VisionClear,
-        MessageKind::Status(NodeRole::Controller),
-        MessageKind::Status(NodeRole::RemoteDrives),
-        MessageKind::Status(NodeRole::InputDrives),
-        MessageKind::Status(NodeRole::Perception),
-        MessageKind::Status(NodeRole::Host),
-        MessageKind::Telemetry,
-        MessageKind::GuideTelemetry,
-        MessageKind::TableBegin,
-        MessageKind::TableChunk,
-        MessageKind::TableCommit,
-        MessageKind::TableAck,
-        MessageKind::TableNack,
-    ];
-
-    /// The kind carried by 11-bit identifier `id`, `None` for an unassigned identifier.
-    pub const fn from_id(id: u16) -> Option<MessageKind> {
-        Some(match id {
-            SYNC => MessageKind::Sync,
-            0x020 => MessageKind::TorqueCommand(Arm::Remote),
-            0x021 => MessageKind::TorqueCommand(Arm::Input),
-            0x030 => MessageKind::JointState(Arm::Remote),
-            0x031 => MessageKind::JointState(Arm::Input),
-            VISION_EXPERT => MessageKind::VisionExpert,
-            VISION_FRAME_END => MessageKind::VisionFrameEnd,
-            VISION_REMOVE => MessageKind::VisionRemove,
-            VISION_CLEAR => MessageKind::VisionClear,
-            0x200..=0x204 => match NodeRole::from_index((id - STATUS_BASE) as u8) {
-                Some(n) => MessageKind::Status(n),
-                None => return None,
-            },
-            TELEMETRY => MessageKind::Telemetry,
-            GUIDE_TELEMETRY => MessageKind::GuideTelemetry,
-            TABLE_BEGIN => MessageKind::TableBegin,
-            TABLE_CHUNK => MessageKind::TableChunk,
-            TABLE_COMMIT => MessageKind::TableCommit,
-            TABLE_ACK => MessageKind::TableAck,
-            TABLE_NACK => MessageKind::TableNack,
-            _ => return None,
-        })
-    }
-
-    /// The identifier of this kind.
-    pub const fn id(self) -> u16 {
-        match self {
-            MessageKind::Sync => SYNC,
-            MessageKind::TorqueCommand(a) => torque(a),
-            MessageKind::JointState(a) => joint_state(a),
-            MessageKind::VisionExpert => VISION_EXPERT,
-            MessageKind::VisionFrameEnd => VISION_FRAME_END,
-            MessageKind::VisionRemove => VISION_REMOVE,
-            MessageKind::VisionClear => VISION_CLEAR,
-            MessageKind::Status(n) => status(n),
-            MessageKind::Telemetry => TELEMETRY,
-            MessageKind::GuideTelemetry => GUIDE_TELEMETRY,
-            MessageKind::TableBegin => TABLE_BEGIN,
-            MessageKind::TableChunk => TABLE_CHUNK,
-            MessageKind::TableCommit => TABLE_COMMIT,
-            MessageKind::TableAck => TABLE_ACK,
-            MessageKind::TableNack => TABLE_NACK,
+/// Appends the kinds of one table line to `out[n..]` (compile time only, see [`ALL_BY_ID`]).
+macro_rules! push_kinds {
+    ($out:ident, $n:ident, $name:ident) => {
+        $out[$n] = MessageKind::$name;
+        $n += 1;
+    };
+    ($out:ident, $n:ident, $name:ident $param:ident) => {
+        let mut i = 0;
+        while i < $param::ALL.len() {
+            $out[$n] = MessageKind::$name($param::ALL[i]);
+            $n += 1;
+            i += 1;
         }
-    }
+    };
+}
 
-    /// The one role allowed to send this kind.
-    pub const fn sender(self) -> NodeRole {
-        match self {
-            MessageKind::Sync
-            | MessageKind::TorqueCommand(_)
-            | MessageKind::Telemetry
-            | MessageKind::GuideTelemetry
-            | MessageKind::TableAck
-            | MessageKind::TableNack => NodeRole::Controller,
-            MessageKind::JointState(a) => NodeRole::drives_of(a),
-            MessageKind::VisionExpert
-            | MessageKind::VisionFrameEnd
-            | MessageKind::VisionRemove
-            | MessageKind::VisionClear => NodeRole::Perception,
-            MessageKind::Status(n) => n,
-            MessageKind::TableBegin | MessageKind::TableChunk | MessageKind::TableCommit => {
-                NodeRole::Host
+/// Returns the kind of `id` if it is one of this table line's.
+macro_rules! match_id {
+    ($id:ident, $name:ident = $base:ident) => {
+        if $id == $base {
+            return Some(MessageKind::$name);
+        }
+    };
+    ($id:ident, $name:ident ($param:ident) = $base:ident) => {
+        if $id >= $base && $id - $base < $param::ALL.len() as u16 {
+            if let Some(p) = $param::from_index(($id - $base) as u8) {
+                return Some(MessageKind::$name(p));
+            }
+            return None;
+        }
+    };
+}
+
+macro_rules! message_kind {
+    ($( $name:ident $(($param:ident $field:ident))? = $base:ident => $sender:expr, $encoding:ident; )*) => {
+        /// What kind of message an identifier carries (the identifier, without the payload).
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        #[non_exhaustive]
+        pub enum MessageKind {
+            $(
+                #[doc = concat!("[`", stringify!($base), "`]" $(, " + ", stringify!($field))?)]
+                $name $(($param))?,
+            )*
+        }
+
+        /// Number of identifiers in use.
+        const KINDS: usize = 0 $( + kinds_of_line!($($param)?) )*;
+
+        /// Every kind, sorted by identifier (evaluated at compile time: the indexing below
+        /// cannot fail at run time).
+        #[allow(clippy::indexing_slicing)]
+        const ALL_BY_ID: [MessageKind; KINDS] = {
+            // Placeholders, all overwritten.
+            let mut out = [MessageKind::Sync; KINDS];
+            let mut n = 0;
+            $( push_kinds!(out, n, $name $($param)?); )*
+            assert!(n == KINDS);
+            // Insertion sort by identifier.
+            let mut i = 1;
+            while i < KINDS {
+                let mut j = i;
+                while j > 0 && out[j - 1].id() > out[j].id() {
+                    let t = out[j];
+                    out[j] = out[j - 1];
+                    out[j - 1] = t;
+                    j -= 1;
+                }
+                i += 1;
+            }
+            out
+        };
+
+        impl MessageKind {
+            /// Every kind, one per identifier in use, in identifier order (for tables and
+            /// exhaustive tests).
+            pub const ALL: [MessageKind; KINDS] = ALL_BY_ID;
+
+            /// The kind carried by 11-bit identifier `id`, `None` for an unassigned identifier.
+            pub const fn from_id(id: u16) -> Option<MessageKind> {
+                $( match_id!(id, $name $(($param))? = $base); )*
+                None
+            }
+
+            /// The identifier of this kind.
+            pub const fn id(self) -> u16 {
+                match self {
+                    $( MessageKind::$name $(($field))? => $base $( + $field.index() as u16 )?, )*
+                }
+            }
+
+            /// The one role allowed to send this kind.
+            // A line's parameter is bound whether or not its sender depends on it.
+            #[allow(unused_variables)]
+            pub const fn sender(self) -> NodeRole {
+                match self {
+                    $( MessageKind::$name $(($field))? => $sender, )*
+                }
             }
         }
-    }
+    };
 }
+message_table!(message_kind);
 
 // Priorities follow the plan (checked at compile time):
 // SYNC < torque < joint state < vision < status < telemetry < (reserved 0x300) < tables.

@@ -17,7 +17,7 @@
 //! untrusted payload; both go through [`Reader`] / [`Writer`], whose every access is
 //! bounds-checked and answers [`WireError::BadLength`] instead of panicking.
 
-use super::ids::{Arm, JOINTS, MessageKind, NodeRole};
+use super::ids::{Arm, JOINTS, MessageKind, NodeRole, message_table};
 use super::messages::{JointState, Message, NodeState, Status, Sync, TorqueCommand};
 use super::{WireError, e2e_crc16};
 
@@ -256,16 +256,27 @@ impl<'a> Writer<'a> {
     }
 }
 
-/// True for the kinds that use a fixed layout.
-pub const fn is_fixed(kind: MessageKind) -> bool {
-    matches!(
-        kind,
-        MessageKind::Sync
-            | MessageKind::JointState(_)
-            | MessageKind::TorqueCommand(_)
-            | MessageKind::Status(_)
-    )
+/// Whether a table line's encoding is a fixed layout.
+macro_rules! encoding_is_fixed {
+    (fixed) => {
+        true
+    };
+    (postcard) => {
+        false
+    };
 }
+
+macro_rules! is_fixed {
+    ($( $name:ident $(($param:ident $field:ident))? = $base:ident => $sender:expr, $encoding:ident; )*) => {
+        /// True for the kinds that use a fixed layout.
+        pub const fn is_fixed(kind: MessageKind) -> bool {
+            match kind {
+                $( MessageKind::$name { .. } => encoding_is_fixed!($encoding), )*
+            }
+        }
+    };
+}
+message_table!(is_fixed);
 
 /// The frame length of a fixed-layout kind (`None` for the others).
 pub const fn fixed_len(kind: MessageKind) -> Option<usize> {

@@ -24,7 +24,7 @@ use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
-use super::ids::{Arm, JOINTS, MessageKind, NodeRole};
+use super::ids::{Arm, JOINTS, MessageKind, NodeRole, message_table};
 
 /// Number of entries of the row-major upper triangle of a 6×6 matrix.
 pub const COV_UPPER_LEN: usize = 21;
@@ -465,49 +465,28 @@ pub struct TableNack {
     pub reason: NackReason,
 }
 
-/// Any message of the protocol.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub enum Message {
-    Sync(Sync),
-    JointState(JointState),
-    TorqueCommand(TorqueCommand),
-    Status(Status),
-    Telemetry(Telemetry),
-    GuideTelemetry(GuideTelemetry),
-    VisionExpert(VisionExpert),
-    VisionFrameEnd(VisionFrameEnd),
-    VisionRemove(VisionRemove),
-    VisionClear(VisionClear),
-    TableBegin(TableBegin),
-    TableChunk(TableChunk),
-    TableCommit(TableCommit),
-    TableAck(TableAck),
-    TableNack(TableNack),
+macro_rules! message_enum {
+    ($( $name:ident $(($param:ident $field:ident))? = $base:ident => $sender:expr, $encoding:ident; )*) => {
+        /// Any message of the protocol.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[allow(missing_docs)]
+        pub enum Message {
+            $( $name($name), )*
+        }
+
+        impl Message {
+            /// The kind (and so the identifier) this message is sent under.
+            pub fn kind(&self) -> MessageKind {
+                match self {
+                    $( Message::$name(_m) => MessageKind::$name $((_m.$field))?, )*
+                }
+            }
+        }
+    };
 }
+message_table!(message_enum);
 
 impl Message {
-    /// The kind (and so the identifier) this message is sent under.
-    pub fn kind(&self) -> MessageKind {
-        match self {
-            Message::Sync(_) => MessageKind::Sync,
-            Message::JointState(m) => MessageKind::JointState(m.arm),
-            Message::TorqueCommand(m) => MessageKind::TorqueCommand(m.arm),
-            Message::Status(m) => MessageKind::Status(m.node),
-            Message::Telemetry(_) => MessageKind::Telemetry,
-            Message::GuideTelemetry(_) => MessageKind::GuideTelemetry,
-            Message::VisionExpert(_) => MessageKind::VisionExpert,
-            Message::VisionFrameEnd(_) => MessageKind::VisionFrameEnd,
-            Message::VisionRemove(_) => MessageKind::VisionRemove,
-            Message::VisionClear(_) => MessageKind::VisionClear,
-            Message::TableBegin(_) => MessageKind::TableBegin,
-            Message::TableChunk(_) => MessageKind::TableChunk,
-            Message::TableCommit(_) => MessageKind::TableCommit,
-            Message::TableAck(_) => MessageKind::TableAck,
-            Message::TableNack(_) => MessageKind::TableNack,
-        }
-    }
-
     /// The 11-bit identifier this message is sent under.
     pub fn id(&self) -> u16 {
         self.kind().id()
