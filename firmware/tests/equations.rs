@@ -9,6 +9,15 @@ use shared::Pose;
 use shared::kinematics::ArmModel;
 use shared::wire::cov::pack6;
 
+/// The inputs of a tick with these joint states and no vision update.
+fn arms(remote: Option<JointState>, input: Option<JointState>) -> Inputs<'static> {
+    Inputs {
+        remote,
+        input,
+        vision: &[],
+    }
+}
+
 /// Gripper pointing down: 180° about x.
 fn down() -> UnitQuaternion<f32> {
     UnitQuaternion::from_axis_angle(&Vector3::x_axis(), core::f32::consts::PI)
@@ -300,14 +309,7 @@ fn controller_fuses_vision_and_trajectory() {
     let mut cfg2 = cfg;
     cfg2.enable = FixtureEnable::NONE;
     c.set_config(cfg2).unwrap();
-    let out = c.step(
-        1000,
-        &Inputs {
-            remote: Some(js),
-            input: Some(js),
-            vision: &[],
-        },
-    );
+    let out = c.step(1000, &arms(Some(js), Some(js)));
     assert_eq!(out.telemetry.w_vf, [0.0; 6]);
 }
 
@@ -325,14 +327,7 @@ fn coupling_pulls_remote_towards_input_and_reflects_opposite() {
     };
     let mut c = Controller::new(cfg, model, model).unwrap();
     let st = |q| JointState { q, dq: [0.0; 7] };
-    let out = c.step(
-        0,
-        &Inputs {
-            remote: Some(st(q_r)),
-            input: Some(st(q_i)),
-            vision: &[],
-        },
-    );
+    let out = c.step(0, &arms(Some(st(q_r)), Some(st(q_i))));
     let dx = model.fk(&q_r).log(&model.fk(&q_i));
     let w_r = Vector6::from_column_slice(&out.telemetry.w_remote);
     let w_i = Vector6::from_column_slice(&out.telemetry.w_input);
@@ -353,14 +348,7 @@ fn safe_state_on_missing_joint_state_and_recovery() {
     let mut now = 0u64;
     let mut tick = |c: &mut Controller, r: Option<JointState>| {
         now += 1000;
-        c.step(
-            now,
-            &Inputs {
-                remote: r,
-                input: Some(st(q_i)),
-                vision: &[],
-            },
-        )
+        c.step(now, &arms(r, Some(st(q_i))))
     };
     for _ in 0..600 {
         tick(&mut c, Some(st(q)));
@@ -464,14 +452,7 @@ fn configured_tool_is_the_end_effector() {
     let mut c = Controller::new(cfg, ArmModel::lwr4(), ArmModel::lwr4()).unwrap();
     let q = [0.1f32, 0.5, -0.2, -1.2, 0.3, 0.7, 0.2];
     let js = JointState { q, dq: [0.0; 7] };
-    let out = c.step(
-        1000,
-        &Inputs {
-            remote: Some(js),
-            input: Some(js),
-            vision: &[],
-        },
-    );
+    let out = c.step(1000, &arms(Some(js), Some(js)));
     let with_tool = ArmModel::<f32>::lwr4()
         .with_tool(Pose::from_array(tool).unwrap())
         .unwrap();

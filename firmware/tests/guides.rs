@@ -90,6 +90,19 @@ fn frame_un() -> (Vector3<f32>, Vector3<f32>) {
     (u, n)
 }
 
+/// A 10 cm rail along `u` with `samples` samples, centred 1 mm from the hand at [`Q0`] along
+/// `n` ([`frame_un`]), covariance `1e-5 I`.
+fn rail_beside_hand(samples: usize) -> Vec<GuideSample> {
+    let (u, n) = frame_un();
+    let foot = x_ee(&Q0) + n * 0.001;
+    line(
+        foot - u * 0.05,
+        foot + u * 0.05,
+        samples,
+        Matrix3::identity() * 1e-5,
+    )
+}
+
 #[test]
 fn single_straight_guide_is_stiff_across_and_free_along() {
     let x = x_ee(&Q0);
@@ -556,15 +569,8 @@ fn nack_reason(m: &Message) -> Option<NackReason> {
 
 #[test]
 fn node_accepts_guides_rejects_bad_ones_and_keeps_the_old() {
-    let x = x_ee(&Q0);
-    let (u, n) = frame_un();
-    let foot = x + n * 0.001;
-    let good = line(
-        foot - u * 0.05,
-        foot + u * 0.05,
-        64,
-        Matrix3::identity() * 1e-5,
-    );
+    let (_, n) = frame_un();
+    let good = rail_beside_hand(64);
     let mut bus = Bus::new(cfg(GuideWeighting::Hard));
     assert!(
         matches!(bus.upload(0, 7, &encode(&good)), Message::TableAck(a) if a.kind == TableKind::Guide(0))
@@ -655,15 +661,7 @@ fn node_accepts_guides_rejects_bad_ones_and_keeps_the_old() {
 
 #[test]
 fn zero_sample_upload_removes_the_guide_with_a_fade() {
-    let x = x_ee(&Q0);
-    let (u, n) = frame_un();
-    let foot = x + n * 0.001;
-    let good = line(
-        foot - u * 0.05,
-        foot + u * 0.05,
-        16,
-        Matrix3::identity() * 1e-5,
-    );
+    let good = rail_beside_hand(16);
     let fade = 0.05; // 50 ticks
     let mut bus = Bus::new(Config {
         guide_fade: fade,
@@ -715,9 +713,6 @@ fn zero_sample_upload_removes_the_guide_with_a_fade() {
 
 #[test]
 fn stale_remote_state_fades_the_guides_and_freezes_the_phase() {
-    let x = x_ee(&Q0);
-    let (u, n) = frame_un();
-    let foot = x + n * 0.001;
     let mut c = controller(Config {
         guide_fade: 0.02,
         joint_timeout_ticks: 1000,
@@ -725,16 +720,7 @@ fn stale_remote_state_fades_the_guides_and_freezes_the_phase() {
     });
     c.set_guide(
         0,
-        GuideTable::from_samples(
-            1,
-            &line(
-                foot - u * 0.05,
-                foot + u * 0.05,
-                16,
-                Matrix3::identity() * 1e-5,
-            ),
-        )
-        .unwrap(),
+        GuideTable::from_samples(1, &rail_beside_hand(16)).unwrap(),
     )
     .unwrap();
     let dq = [0.1; 7];
