@@ -552,7 +552,7 @@ fn encode(samples: &[GuideSample]) -> Vec<u8> {
 
 /// Encodes like [`table::encode_table`] but without its checks (for malformed tables).
 fn encode_unchecked(samples: &[GuideSample]) -> Vec<u8> {
-    let mut v = heapless::Vec::<GuideSample, 64>::new();
+    let mut v = table::GuideTable::new();
     v.extend_from_slice(samples).unwrap();
     let mut buf = vec![0u8; table::GUIDE_TABLE_MAX_LEN];
     let n = postcard::to_slice(&v, &mut buf).unwrap().len();
