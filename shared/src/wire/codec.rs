@@ -30,13 +30,14 @@ use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
+use super::checksum::crc32c_digest;
+use super::error::{WireCounters, WireError};
 use super::ids::{MessageKind, message_table};
 use super::layout;
 use super::messages::{
     GuideTelemetry, Message, TableAck, TableBegin, TableChunk, TableCommit, TableNack, Telemetry,
     VisionClear, VisionExpert, VisionFrameEnd, VisionRemove,
 };
-use super::{WireCounters, WireError};
 use crate::frame::{Frame, MAX_CLASSIC_LEN, MAX_FD_LEN, fd_padded_len};
 
 /// Bytes of fragment header.
@@ -259,7 +260,7 @@ pub fn encode_frames(msg: &Message, counter: u8) -> Result<Vec<Frame, MAX_FRAGME
             // Postcard bytes plus the zero padding of the last fragment (`buf` is zeroed
             // beyond `n`); the CRC covers the identifier and all of them.
             let stream_len = last_start + last_len - FRAGMENT_HEADER_LEN - CRC_LEN;
-            let mut crc = super::crc32c_digest();
+            let mut crc = crc32c_digest();
             crc.update(&id.to_le_bytes());
             crc.update(slice(&buf, stream_len)?);
             let sum = crc.finalize().to_le_bytes();
@@ -647,7 +648,7 @@ fn finish(
     let (tail, crc) = body.split_at_checked(split).ok_or(WireError::BadLength)?;
     s.append(tail)?;
     let stream = s.buf.get(..s.len).ok_or(WireError::BadLength)?;
-    let mut d = super::crc32c_digest();
+    let mut d = crc32c_digest();
     d.update(&id.to_le_bytes());
     d.update(stream);
     let want = u32::from_le_bytes(crc.try_into().map_err(|_| WireError::BadLength)?);

@@ -17,9 +17,10 @@
 //! untrusted payload; both go through [`Reader`] / [`Writer`], whose every access is
 //! bounds-checked and answers [`WireError::BadLength`] instead of panicking.
 
+use super::checksum::e2e_crc16;
+use super::error::WireError;
 use super::ids::{Arm, JOINTS, MessageKind, NodeRole, message_table};
 use super::messages::{JointState, Message, NodeState, Status, Sync, TorqueCommand};
-use super::{WireError, e2e_crc16};
 
 /// Bytes of the end-to-end CRC-16 that ends every fixed layout.
 pub const E2E_CRC_LEN: usize = 2;

@@ -32,7 +32,8 @@ use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
-use super::WireError;
+use super::checksum::crc32c;
+use super::error::WireError;
 use super::messages::{
     COV_UPPER_LEN, COV3_UPPER_LEN, Message, NackReason, TABLE_CHUNK_LEN, TableAck, TableBegin,
     TableChunk, TableCommit, TableKind, TableNack,
@@ -268,7 +269,7 @@ pub fn upload<'a>(
         kind,
         version,
         total_len,
-        crc32: super::crc32c(bytes),
+        crc32: crc32c(bytes),
     });
     let chunks = bytes
         .chunks(TABLE_CHUNK_LEN)
@@ -392,7 +393,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
             return Err(self.nack(c.version, NackReason::LengthMismatch));
         }
         let len = self.len;
-        if super::crc32c(self.buf.get(..len).unwrap_or(&[])) != b.crc32 {
+        if crc32c(self.buf.get(..len).unwrap_or(&[])) != b.crc32 {
             return Err(self.nack(c.version, NackReason::CrcMismatch));
         }
         self.begin = None;
