@@ -77,7 +77,7 @@ pub mod status_flags {
     pub const JOINT_STATE_TIMEOUT: u16 = 1 << 0;
     /// The vision expert set is older than the configured maximum age.
     pub const VISION_STALE: u16 = 1 << 1;
-    /// A configuration upload ([`TableKind::Config`]) was received but rejected.
+    /// A configuration upload ([`super::TableKind::Config`]) was received but rejected.
     pub const CONFIG_REJECTED: u16 = 1 << 2;
     /// The controller tick overran its period.
     pub const OVERRUN: u16 = 1 << 3;
@@ -85,7 +85,7 @@ pub mod status_flags {
     pub const BUS_ERRORS: u16 = 1 << 4;
     /// A trajectory table is loaded.
     pub const TRAJECTORY_LOADED: u16 = 1 << 5;
-    /// At least one guide of the library (seed 001) is loaded ([`TableKind::Guide`]).
+    /// At least one guide of the library (seed 001) is loaded ([`super::TableKind::Guide`]).
     pub const GUIDES_LOADED: u16 = 1 << 6;
 }
 
