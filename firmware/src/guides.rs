@@ -42,15 +42,14 @@
 
 use heapless::Vec;
 use nalgebra::{Matrix3, Vector3};
+use shared::gaussian::LN_2PI;
+use shared::wire::cov::unpack3;
 use shared::wire::table::{GUIDE_CAPACITY, GuideSample};
 
 use crate::config::{Config, GuideWeighting};
 
 /// Number of guides in the library (the wire's guide indices `0..MAX_GUIDES`).
 pub const MAX_GUIDES: usize = shared::wire::messages::MAX_GUIDES as usize;
-
-/// `ln(2π)`, for the normalised density eq. (15).
-const LN_2PI: f32 = 1.837_877_1;
 
 /// Gauss–Newton steps of the projection refinement (quadratic convergence near the rail;
 /// three steps bring a straight segment to machine precision after the first).
@@ -119,11 +118,6 @@ pub struct GuideTable {
     version: u16,
 }
 
-/// The symmetric 3×3 matrix of a row-major upper triangle `c00 c01 c02 c11 c12 c22`.
-pub fn cov3_from_upper(u: &[f32; 6]) -> Matrix3<f32> {
-    Matrix3::new(u[0], u[1], u[2], u[1], u[3], u[4], u[2], u[4], u[5])
-}
-
 impl GuideTable {
     /// Validates the decoded samples of a guide upload and builds the rail.
     ///
@@ -150,7 +144,7 @@ impl GuideTable {
             if knots.last().is_some_and(|k| g.s < k.s) {
                 return Err(GuideError::PhaseDecreasing { index });
             }
-            let cov = cov3_from_upper(&g.cov_upper);
+            let cov = unpack3::<f32>(&g.cov_upper);
             if cov.cholesky().is_none() {
                 return Err(GuideError::NotSpd { index });
             }
@@ -520,7 +514,8 @@ impl GuideLibrary {
                     report.h = libm::expf(-0.5 * m2);
                     if sl.presence > 0.0 {
                         // ln(a_n g_n), g of eq. (15) with D = 3.
-                        let lg = libm::logf(sl.presence) - 0.5 * (m2 + log_det + 3.0 * LN_2PI);
+                        let lg =
+                            libm::logf(sl.presence) - 0.5 * (m2 + log_det + 3.0 * LN_2PI as f32);
                         max_log = max_log.max(lg);
                         if let Some(t) = terms.get_mut(i) {
                             *t = Some((lg, report.h, f));

@@ -9,7 +9,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read like the equations
 
 use firmware::controller::flags;
-use firmware::guides::{GuideError, GuideTable, MAX_GUIDES, cov3_from_upper};
+use firmware::guides::{GuideError, GuideTable, MAX_GUIDES};
 use firmware::node::Node;
 use firmware::{Config, Controller, FixtureEnable, GuideWeighting, Inputs, JointState};
 use nalgebra::{Matrix3, Vector3};
@@ -17,6 +17,7 @@ use proptest::prelude::*;
 use shared::frame::Frame;
 use shared::kinematics::ArmModel;
 use shared::wire::codec::{Encoder, Reassembler};
+use shared::wire::cov::{pack3, unpack3};
 use shared::wire::messages::{
     Message, NackReason, TableKind, fixture_flags, status_flags, u16_to_unit,
 };
@@ -45,17 +46,6 @@ fn st(q: [f32; 7], dq: [f32; 7]) -> JointState {
     JointState { q, dq }
 }
 
-fn upper(c: &Matrix3<f32>) -> [f32; 6] {
-    [
-        c[(0, 0)],
-        c[(0, 1)],
-        c[(0, 2)],
-        c[(1, 1)],
-        c[(1, 2)],
-        c[(2, 2)],
-    ]
-}
-
 /// A straight rail from `a` to `b` with `n` samples and constant covariance `cov`.
 fn line(a: Vector3<f32>, b: Vector3<f32>, n: usize, cov: Matrix3<f32>) -> Vec<GuideSample> {
     (0..n)
@@ -67,7 +57,7 @@ fn line(a: Vector3<f32>, b: Vector3<f32>, n: usize, cov: Matrix3<f32>) -> Vec<Gu
                 s,
                 mean: [m.x, m.y, m.z],
                 dmean: [d.x, d.y, d.z],
-                cov_upper: upper(&cov),
+                cov_upper: pack3(&cov),
             }
         })
         .collect()
@@ -98,6 +88,19 @@ fn frame_un() -> (Vector3<f32>, Vector3<f32>) {
     let u = Vector3::new(1.0, 2.0, -0.5).normalize();
     let n = u.cross(&Vector3::new(0.0, 0.0, 1.0)).normalize();
     (u, n)
+}
+
+/// A 10 cm rail along `u` with `samples` samples, centred 1 mm from the hand at [`Q0`] along
+/// `n` ([`frame_un`]), covariance `1e-5 I`.
+fn rail_beside_hand(samples: usize) -> Vec<GuideSample> {
+    let (u, n) = frame_un();
+    let foot = x_ee(&Q0) + n * 0.001;
+    line(
+        foot - u * 0.05,
+        foot + u * 0.05,
+        samples,
+        Matrix3::identity() * 1e-5,
+    )
 }
 
 #[test]
@@ -296,7 +299,7 @@ fn singular_rail_gives_finite_point_attraction() {
             s: i as f32 / 7.0,
             mean: [p.x, p.y, p.z],
             dmean: [0.0; 3],
-            cov_upper: upper(&(Matrix3::identity() * 1e-4)),
+            cov_upper: pack3(&(Matrix3::identity() * 1e-4)),
         })
         .collect();
     let mut c = controller(cfg(GuideWeighting::Soft));
@@ -356,7 +359,7 @@ fn hermite_rail_reproduces_a_cubic_and_its_derivative() {
     // Out of range phases clamp to the ends.
     assert_eq!(t.eval(-1.0).x, t.eval(0.0).x);
     assert_eq!(t.eval(2.0).x, t.eval(1.0).x);
-    let want = cov3_from_upper(&[1e-4, 0.0, 0.0, 2e-4, 0.0, 3e-4]);
+    let want = unpack3::<f32>(&[1e-4, 0.0, 0.0, 2e-4, 0.0, 3e-4]);
     assert!((t.eval(0.5).cov - want).norm() < 1e-10);
 }
 
@@ -549,7 +552,7 @@ fn encode(samples: &[GuideSample]) -> Vec<u8> {
 
 /// Encodes like [`table::encode_table`] but without its checks (for malformed tables).
 fn encode_unchecked(samples: &[GuideSample]) -> Vec<u8> {
-    let mut v = heapless::Vec::<GuideSample, 64>::new();
+    let mut v = table::GuideTable::new();
     v.extend_from_slice(samples).unwrap();
     let mut buf = vec![0u8; table::GUIDE_TABLE_MAX_LEN];
     let n = postcard::to_slice(&v, &mut buf).unwrap().len();
@@ -566,15 +569,8 @@ fn nack_reason(m: &Message) -> Option<NackReason> {
 
 #[test]
 fn node_accepts_guides_rejects_bad_ones_and_keeps_the_old() {
-    let x = x_ee(&Q0);
-    let (u, n) = frame_un();
-    let foot = x + n * 0.001;
-    let good = line(
-        foot - u * 0.05,
-        foot + u * 0.05,
-        64,
-        Matrix3::identity() * 1e-5,
-    );
+    let (_, n) = frame_un();
+    let good = rail_beside_hand(64);
     let mut bus = Bus::new(cfg(GuideWeighting::Hard));
     assert!(
         matches!(bus.upload(0, 7, &encode(&good)), Message::TableAck(a) if a.kind == TableKind::Guide(0))
@@ -665,15 +661,7 @@ fn node_accepts_guides_rejects_bad_ones_and_keeps_the_old() {
 
 #[test]
 fn zero_sample_upload_removes_the_guide_with_a_fade() {
-    let x = x_ee(&Q0);
-    let (u, n) = frame_un();
-    let foot = x + n * 0.001;
-    let good = line(
-        foot - u * 0.05,
-        foot + u * 0.05,
-        16,
-        Matrix3::identity() * 1e-5,
-    );
+    let good = rail_beside_hand(16);
     let fade = 0.05; // 50 ticks
     let mut bus = Bus::new(Config {
         guide_fade: fade,
@@ -725,9 +713,6 @@ fn zero_sample_upload_removes_the_guide_with_a_fade() {
 
 #[test]
 fn stale_remote_state_fades_the_guides_and_freezes_the_phase() {
-    let x = x_ee(&Q0);
-    let (u, n) = frame_un();
-    let foot = x + n * 0.001;
     let mut c = controller(Config {
         guide_fade: 0.02,
         joint_timeout_ticks: 1000,
@@ -735,16 +720,7 @@ fn stale_remote_state_fades_the_guides_and_freezes_the_phase() {
     });
     c.set_guide(
         0,
-        GuideTable::from_samples(
-            1,
-            &line(
-                foot - u * 0.05,
-                foot + u * 0.05,
-                16,
-                Matrix3::identity() * 1e-5,
-            ),
-        )
-        .unwrap(),
+        GuideTable::from_samples(1, &rail_beside_hand(16)).unwrap(),
     )
     .unwrap();
     let dq = [0.1; 7];

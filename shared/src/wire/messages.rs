@@ -24,7 +24,7 @@ use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
 use serde::{Deserialize, Serialize};
 
-use super::ids::{Arm, JOINTS, MessageKind, NodeRole};
+use super::ids::{Arm, JOINTS, MessageKind, NodeRole, message_table};
 
 /// Number of entries of the row-major upper triangle of a 6×6 matrix.
 pub const COV_UPPER_LEN: usize = 21;
@@ -77,7 +77,7 @@ pub mod status_flags {
     pub const JOINT_STATE_TIMEOUT: u16 = 1 << 0;
     /// The vision expert set is older than the configured maximum age.
     pub const VISION_STALE: u16 = 1 << 1;
-    /// A configuration upload ([`TableKind::Config`]) was received but rejected.
+    /// A configuration upload ([`super::TableKind::Config`]) was received but rejected.
     pub const CONFIG_REJECTED: u16 = 1 << 2;
     /// The controller tick overran its period.
     pub const OVERRUN: u16 = 1 << 3;
@@ -85,7 +85,7 @@ pub mod status_flags {
     pub const BUS_ERRORS: u16 = 1 << 4;
     /// A trajectory table is loaded.
     pub const TRAJECTORY_LOADED: u16 = 1 << 5;
-    /// At least one guide of the library (seed 001) is loaded ([`TableKind::Guide`]).
+    /// At least one guide of the library (seed 001) is loaded ([`super::TableKind::Guide`]).
     pub const GUIDES_LOADED: u16 = 1 << 6;
 }
 
@@ -465,49 +465,28 @@ pub struct TableNack {
     pub reason: NackReason,
 }
 
-/// Any message of the protocol.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-#[allow(missing_docs)]
-pub enum Message {
-    Sync(Sync),
-    JointState(JointState),
-    TorqueCommand(TorqueCommand),
-    Status(Status),
-    Telemetry(Telemetry),
-    GuideTelemetry(GuideTelemetry),
-    VisionExpert(VisionExpert),
-    VisionFrameEnd(VisionFrameEnd),
-    VisionRemove(VisionRemove),
-    VisionClear(VisionClear),
-    TableBegin(TableBegin),
-    TableChunk(TableChunk),
-    TableCommit(TableCommit),
-    TableAck(TableAck),
-    TableNack(TableNack),
+macro_rules! message_enum {
+    ($( $name:ident $(($param:ident $field:ident))? = $base:ident => $sender:expr, $encoding:ident; )*) => {
+        /// Any message of the protocol.
+        #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+        #[allow(missing_docs)]
+        pub enum Message {
+            $( $name($name), )*
+        }
+
+        impl Message {
+            /// The kind (and so the identifier) this message is sent under.
+            pub fn kind(&self) -> MessageKind {
+                match self {
+                    $( Message::$name(_m) => MessageKind::$name $((_m.$field))?, )*
+                }
+            }
+        }
+    };
 }
+message_table!(message_enum);
 
 impl Message {
-    /// The kind (and so the identifier) this message is sent under.
-    pub fn kind(&self) -> MessageKind {
-        match self {
-            Message::Sync(_) => MessageKind::Sync,
-            Message::JointState(m) => MessageKind::JointState(m.arm),
-            Message::TorqueCommand(m) => MessageKind::TorqueCommand(m.arm),
-            Message::Status(m) => MessageKind::Status(m.node),
-            Message::Telemetry(_) => MessageKind::Telemetry,
-            Message::GuideTelemetry(_) => MessageKind::GuideTelemetry,
-            Message::VisionExpert(_) => MessageKind::VisionExpert,
-            Message::VisionFrameEnd(_) => MessageKind::VisionFrameEnd,
-            Message::VisionRemove(_) => MessageKind::VisionRemove,
-            Message::VisionClear(_) => MessageKind::VisionClear,
-            Message::TableBegin(_) => MessageKind::TableBegin,
-            Message::TableChunk(_) => MessageKind::TableChunk,
-            Message::TableCommit(_) => MessageKind::TableCommit,
-            Message::TableAck(_) => MessageKind::TableAck,
-            Message::TableNack(_) => MessageKind::TableNack,
-        }
-    }
-
     /// The 11-bit identifier this message is sent under.
     pub fn id(&self) -> u16 {
         self.kind().id()
@@ -569,5 +548,5 @@ const _: () = assert!(Sync::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(JointState::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TorqueCommand::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(Status::POSTCARD_MAX_SIZE <= FD);
-// The multi-frame message fits the fragmentation layer; see `codec::MAX_STREAM_LEN`.
-const _: () = assert!(VisionExpert::POSTCARD_MAX_SIZE + 4 <= super::codec::MAX_STREAM_LEN);
+// That the multi-frame message fits the fragmentation layer is asserted in `codec`, which
+// depends on this module (not the other way round).
