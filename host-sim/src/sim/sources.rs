@@ -200,9 +200,6 @@ impl TrajectorySource for FileTrajectory {
     }
 }
 
-// The wire's covariance packing under the names the runner calls it by.
-pub(crate) use shared::wire::cov::{pack6 as cov_upper, unpack6 as cov_from_upper};
-
 #[cfg(test)]
 mod tests {
     use super::*;
