@@ -133,22 +133,7 @@ pub struct Status {
     pub ramp: f32,
 }
 
-/// Event counters since start (saturating).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub struct Counters {
-    /// Ticks run.
-    pub ticks: u32,
-    /// Vision updates rejected as invalid.
-    pub experts_invalid: u32,
-    /// Vision updates rejected for capacity.
-    pub experts_full: u32,
-    /// Joint states rejected as non-finite.
-    pub joints_invalid: u32,
-    /// Non-finite intermediates replaced by zero.
-    pub nonfinite: u32,
-    /// Entries into the safe state.
-    pub safe_entries: u32,
-}
+pub use shared::counters::ControllerCounters as Counters;
 
 /// Everything the tick computed, for telemetry and tests.
 #[derive(Debug, Clone, Default)]

@@ -64,26 +64,7 @@ pub enum Event {
     },
 }
 
-/// Counters of the node itself (the wire's own are in [`Node::wire_counters`]).
-#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
-pub struct NodeCounters {
-    /// Frames received (all, valid or not).
-    pub frames_rx: u32,
-    /// Frames sent.
-    pub frames_tx: u32,
-    /// Camera frames applied.
-    pub vision_frames: u32,
-    /// Camera frames discarded as incomplete.
-    pub vision_frames_dropped: u32,
-    /// Uploads accepted.
-    pub uploads_ok: u32,
-    /// Uploads rejected.
-    pub uploads_rejected: u32,
-    /// Messages that decoded but were not for this node (e.g. another node's status).
-    pub ignored: u32,
-    /// Ticks the loop reported as overrun.
-    pub overruns: u32,
-}
+pub use shared::counters::NodeCounters;
 
 /// The controller node.
 pub struct Node {

@@ -31,6 +31,7 @@
 
 pub mod bus;
 pub mod config;
+pub mod counters;
 pub mod error;
 pub mod fastmath;
 pub mod frame;

@@ -397,10 +397,10 @@ fn ten_thousand_ticks_lockstep_nothing_lost() {
         r.unanswered
     );
     assert_eq!(rep.ticks, u64::from(r.ticks));
-    assert_eq!(rep.node.uploads_ok, 2);
+    assert_eq!(rep.node.counters.uploads_ok, 2);
     assert_eq!(rep.node.config_version, 3);
-    assert_eq!(rep.node.vision_frames, r.ticks.div_ceil(33));
-    assert_eq!(rep.node.vision_frames_dropped, 0);
+    assert_eq!(rep.node.counters.vision_frames, r.ticks.div_ceil(33));
+    assert_eq!(rep.node.counters.vision_frames_dropped, 0);
     assert_eq!(rep.controller.safe_entries, 0);
     assert!(
         r.max_abs_tau > 0.01,

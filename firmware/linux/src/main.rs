@@ -35,7 +35,7 @@ use shared::kinematics::ArmModel;
 use shared_host::BoxedBus;
 use shared_host::any::BusSpec;
 use shared_host::candump::LoggingBus;
-use shared_host::timing::{ControllerFigures, NodeFigures, TimingReport};
+use shared_host::timing::{NodeFigures, TimingReport};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 enum Mode {
@@ -286,21 +286,10 @@ fn run() -> anyhow::Result<()> {
         frame_errors: wire.errors(),
         wire,
         node: NodeFigures {
-            vision_frames: nc.vision_frames,
-            vision_frames_dropped: nc.vision_frames_dropped,
-            uploads_ok: nc.uploads_ok,
-            uploads_rejected: nc.uploads_rejected,
-            ignored: nc.ignored,
-            overruns: nc.overruns,
+            counters: nc,
             config_version: lp.node.config_version(),
         },
-        controller: ControllerFigures {
-            experts_invalid: cc.experts_invalid,
-            experts_full: cc.experts_full,
-            joints_invalid: cc.joints_invalid,
-            nonfinite: cc.nonfinite,
-            safe_entries: cc.safe_entries,
-        },
+        controller: cc,
     };
     if let Some(t) = lp.trace.as_mut() {
         t.flush().context("writing the trace")?;

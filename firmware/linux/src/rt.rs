@@ -1,7 +1,6 @@
 //! What real-time treatment the machine grants: SCHED_FIFO, locked memory, CPU pinning.
 //! Each is attempted and its outcome reported in plain words; none is required.
 
-
 pub use shared_host::timing::RtReport;
 
 fn errno_text() -> String {

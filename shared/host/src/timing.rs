@@ -7,6 +7,7 @@ use std::io;
 use std::path::Path;
 
 use serde::{Deserialize, Serialize};
+use shared::counters::{ControllerCounters, NodeCounters};
 use shared::wire::WireCounters;
 
 /// Summary of a duration histogram, in microseconds.
@@ -41,38 +42,14 @@ pub struct RtReport {
     pub notes: Vec<String>,
 }
 
-/// The CAN node's counters (`firmware::node::Node`).
+/// The CAN node's figures: its counters and the configuration it runs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 pub struct NodeFigures {
-    /// Camera frames taken in.
-    pub vision_frames: u32,
-    /// Camera frames dropped (incomplete or inconsistent).
-    pub vision_frames_dropped: u32,
-    /// Uploads acknowledged.
-    pub uploads_ok: u32,
-    /// Uploads rejected.
-    pub uploads_rejected: u32,
-    /// Valid messages the node had no use for.
-    pub ignored: u32,
-    /// Ticks that overran their period.
-    pub overruns: u32,
+    /// The node's counters.
+    #[serde(flatten)]
+    pub counters: NodeCounters,
     /// Version of the configuration in use (0: none uploaded).
     pub config_version: u16,
-}
-
-/// The controller's counters (`firmware::Controller`).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
-pub struct ControllerFigures {
-    /// Vision experts rejected as invalid.
-    pub experts_invalid: u32,
-    /// Vision experts dropped for a full set.
-    pub experts_full: u32,
-    /// Joint states rejected as invalid.
-    pub joints_invalid: u32,
-    /// Non-finite intermediate results caught.
-    pub nonfinite: u32,
-    /// Entries into the safe state.
-    pub safe_entries: u32,
 }
 
 /// The whole report.
@@ -111,7 +88,7 @@ pub struct TimingReport {
     /// The node's counters.
     pub node: NodeFigures,
     /// The controller's counters.
-    pub controller: ControllerFigures,
+    pub controller: ControllerCounters,
 }
 
 /// Why a timing report could not be read.
