@@ -3,12 +3,15 @@
 //! frames sent, parsed back with our candump parser.
 //!
 //! Where there is no `vcan0` (no SocketCAN in the kernel, as on the development machines)
-//! the test prints `SKIPPED: no vcan0 (…)` and passes, unless `VFBUS_REQUIRE_VCAN` is set,
-//! when it fails. Run it for real inside the VM:
+//! the test prints `SKIPPED: no vcan0 (…)` and passes, unless vcan is required: then a
+//! missing `vcan0` or a missing `candump` fails it, so CI cannot pass by skipping. Required
+//! means `VF_TEST_CAN=vcan0` (the tests crate's switch to SocketCAN, which
+//! `scripts/vcan-inside.sh` sets inside the VM) or `VFBUS_REQUIRE_VCAN` set. `.ci/run` runs
+//! it inside the VM; by hand:
 //!
 //! ```text
 //! cargo test -p shared-host --test socketcan --no-run   # prints the binary path
-//! ../shared/vcan-vm/vcan-vm.sh --share "$PWD" --env VFBUS_REQUIRE_VCAN=1 -- \
+//! ../shared/vcan-vm/vcan-vm.sh --share "$PWD" --env VF_TEST_CAN=vcan0 -- \
 //!     target/debug/deps/socketcan-<hash> --nocapture socketcan
 //! ```
 #![cfg(target_os = "linux")]
@@ -24,14 +27,27 @@ use shared_host::socketcan::SocketCanBus;
 
 const IFACE: &str = "vcan0";
 
+/// Whether this run must not skip: inside the vcan VM, where a skip would hide a broken
+/// backend. `VF_TEST_CAN` naming another interface is a mistake, not a request to skip.
+fn vcan_required() -> bool {
+    match std::env::var("VF_TEST_CAN") {
+        Ok(i) if !i.is_empty() => {
+            assert_eq!(i, IFACE, "VF_TEST_CAN={i}: this test only runs on {IFACE}");
+            true
+        }
+        _ => std::env::var_os("VFBUS_REQUIRE_VCAN").is_some(),
+    }
+}
+
 /// Both sockets, or `None` after printing why the test is skipped.
 fn open_pair() -> Option<(SocketCanBus, SocketCanBus)> {
     match SocketCanBus::open(IFACE).and_then(|a| Ok((a, SocketCanBus::open(IFACE)?))) {
         Ok(pair) => Some(pair),
         Err(e) => {
             assert!(
-                std::env::var_os("VFBUS_REQUIRE_VCAN").is_none(),
-                "VFBUS_REQUIRE_VCAN is set but {IFACE} cannot be opened: {e}"
+                !vcan_required(),
+                "vcan is required (VF_TEST_CAN / VFBUS_REQUIRE_VCAN) but {IFACE} cannot be \
+                 opened: {e}"
             );
             println!("SKIPPED: no {IFACE} ({e})");
             None
@@ -84,6 +100,11 @@ fn socketcan_vcan0_fd_and_classic_between_two_sockets() {
         }
         println!("candump running (pid {})", c.id());
     } else {
+        assert!(
+            !vcan_required(),
+            "vcan is required but candump (can-utils) cannot be started: the cross-check \
+             would be skipped"
+        );
         println!("candump not installed: no cross-check with can-utils");
     }
 
