@@ -1,16 +1,31 @@
 #!/bin/sh
 # Runs INSIDE the vcan VM (busybox ash), called by .ci/run through ../shared/vcan-vm/vcan-vm.sh.
-# Arguments: CAPTURE_FILE LOCKSTEP_TEST_BINARY
+# Arguments: CAPTURE_FILE LOCKSTEP_TEST_BINARY SOCKETCAN_TEST_BINARY
+#  0. the SocketCAN backend's own test (shared/host/tests/socketcan.rs) with vcan required, so
+#     it fails instead of skipping, before the capture starts (its frames are not the firmware's);
 #  1. the clean 10,000-tick run and the malformed-frame run (cansend) on vcan0, with candump
 #     capturing into the VM's RAM (a large socket buffer, so the capture itself drops nothing),
 #     copied to CAPTURE_FILE afterwards;
 #  2. the fault-injection run, not captured (its corrupted frames are meant to be rejected).
+# Every step runs even when an earlier one failed; the exit status is non-zero if any failed.
+if [ $# -ne 3 ]; then
+  echo "usage: $0 CAPTURE_FILE LOCKSTEP_TEST_BINARY SOCKETCAN_TEST_BINARY" >&2
+  exit 2
+fi
 cap=$1
 t=$2
+s=$3
+# The VM creates vcan0 before running us; without it every test below would fail obscurely.
+if ! ip link show vcan0 >/dev/null 2>&1; then
+  echo "FAIL: no vcan0 inside the VM (interfaces: $(ls /sys/class/net | tr '\n' ' '))" >&2
+  exit 3
+fi
+rc=0
+echo "== SocketCAN backend test on vcan0 (vcan required) =="
+VF_TEST_CAN=vcan0 "$s" --test-threads 1 --nocapture || rc=$?
 candump -L -r 16777216 vcan0 > /tmp/capture.log &
 cd_pid=$!
 sleep 0.3
-rc=0
 echo "== clean + malformed runs on vcan0 (captured) =="
 VF_TEST_CAN=vcan0 VF_TEST_CANSEND=1 "$t" --test-threads 1 --nocapture ten_thousand malformed || rc=$?
 sleep 0.5
