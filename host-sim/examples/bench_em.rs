@@ -22,9 +22,9 @@
 use std::path::Path;
 use std::time::Instant;
 
+use host_sim::learning::cubesat::demos::{DemoConfig, generate};
 use host_sim::learning::cubesat::pose_em_options;
 use host_sim::learning::data::read_numeric;
-use host_sim::learning::demos::{DemoConfig, generate};
 use host_sim::learning::dtw::{DtwOptions, align_poses};
 use host_sim::learning::em::{DEFAULT_REG_EUCLIDEAN, EmOptions, Init, fit};
 use host_sim::learning::manifold::{Euclidean, TimePose};

@@ -9,8 +9,10 @@
 //! - [`incremental`]: eq. 30–35 with the stop criterion eq. 29;
 //! - [`cluster`]: eq. 36–40, refine-or-create;
 //! - [`library`]: the folder store and the incremental workflow;
-//! - [`demos`]: the pick-and-place layout and its simulated demonstrator.
+//! - [`demos`]: the pick-and-place layout and its simulated demonstrator;
+//! - [`cli`]: `host-sim guides …`.
 
+pub mod cli;
 pub mod cluster;
 pub mod demos;
 pub mod gmr4;

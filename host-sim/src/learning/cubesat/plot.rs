@@ -13,11 +13,11 @@ use nalgebra::{Matrix2, SymmetricEigen};
 use plotters::prelude::*;
 use shared::wire::table::TrajectorySample;
 
-use super::data::Demo;
-use super::dtw::Aligned;
-use super::em::Gmm;
-use super::gmr::cov_from_upper;
-use super::manifold::TimePose;
+use crate::learning::data::Demo;
+use crate::learning::dtw::Aligned;
+use crate::learning::em::Gmm;
+use crate::learning::gmr::cov_from_upper;
+use crate::learning::manifold::TimePose;
 
 /// A 2σ ellipse of the 2×2 covariance `c` centred at `(cx, cy)`, as a polygon.
 pub fn ellipse(cx: f64, cy: f64, c: &Matrix2<f64>, sigmas: f64) -> Vec<(f64, f64)> {

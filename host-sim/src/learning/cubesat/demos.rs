@@ -43,8 +43,8 @@ use rayon::prelude::*;
 use shared::Pose;
 use shared::manifold::s3;
 
-use super::data::{Demo, write_demo};
-use super::error::{LearnError, Result};
+use crate::learning::data::{Demo, write_demo};
+use crate::learning::error::{LearnError, Result};
 use crate::scenario::cubesat::{connector, start_pose};
 
 /// Height band of the hand-over point above E's contact pose (m).

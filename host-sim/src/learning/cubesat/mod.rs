@@ -1,15 +1,24 @@
-//! The CubeSat trajectory fixture in one call (seed 000 §V-A, §VI): simulated
-//! demonstrations towards the damaged connector E, DTW, the R¹×R³×S³ GMM and its GMR table.
+//! The CubeSat trajectory fixture of seed 000 (§V-A, §VI), built on the learning library:
+//! simulated demonstrations towards the damaged connector E, DTW, the R¹×R³×S³ GMM and its
+//! GMR table, in one call ([`trajectory_table`]).
+//!
+//! - [`demos`]: the simulated demonstrator;
+//! - [`plot`]: the picture of Fig. 4;
+//! - [`cli`]: `host-sim demos | train | table | plot`.
+
+pub mod cli;
+pub mod demos;
+pub mod plot;
 
 use shared::wire::table::TrajectorySample;
 
-use super::data::Demo;
-use super::demos::{DemoConfig, generate};
-use super::dtw::{Aligned, DtwOptions, align_poses};
-use super::em::{DEFAULT_REG_POSE, EmOptions, EmReport, Gmm, Init, fit};
-use super::error::Result;
-use super::gmr;
-use super::manifold::TimePose;
+use crate::learning::data::Demo;
+use crate::learning::dtw::{Aligned, DtwOptions, align_poses};
+use crate::learning::em::{DEFAULT_REG_POSE, EmOptions, EmReport, Gmm, Init, fit};
+use crate::learning::error::Result;
+use crate::learning::gmr;
+use crate::learning::manifold::TimePose;
+use demos::{DemoConfig, generate};
 
 /// Demonstrations of the fast path (the paper's dataset size).
 pub const DEMOS: usize = 100;
@@ -66,7 +75,7 @@ pub fn fast_demos(seed: u64) -> Result<Vec<Demo>> {
 /// normalised times in `[0, 1]`. Deterministic in `seed`.
 ///
 /// # Errors
-/// `samples` > 64 ([`super::LearnError::TableTooLarge`]) or < 2, and any failure of the
+/// `samples` > 64 ([`crate::learning::LearnError::TableTooLarge`]) or < 2, and any failure of the
 /// pipeline.
 pub fn trajectory_table(seed: u64, samples: usize) -> anyhow::Result<Vec<TrajectorySample>> {
     // Check the size first: no point learning a table that cannot be sent.
