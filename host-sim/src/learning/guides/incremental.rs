@@ -24,21 +24,14 @@
 use nalgebra::{DMatrix, DVector};
 
 use super::gmr4::{GuideOptions, R4, check_guide, check_points};
-use crate::learning::em::Gmm;
+use crate::learning::em::{EStep, EmReport, Gmm, iterate};
 use crate::learning::error::{LearnError, Result};
 use crate::learning::manifold::Euclidean;
 
-/// What an incremental refinement did.
-#[derive(Debug, Clone, PartialEq)]
-pub struct IncrementalReport {
-    /// Mean log-likelihood of the new data (eq. 11) under `θ̃⁰, θ̃¹, …`, the last one of the
-    /// returned model.
-    pub log_likelihood: Vec<f64>,
-    /// M-steps run (`T̃`).
-    pub iterations: usize,
-    /// True when eq. 29 ended the iterations before `max_iter`.
-    pub converged: bool,
-}
+/// What an incremental refinement did: the EM report of [`iterate`], whose log-likelihood
+/// history is that of the new data (eq. 11) under `θ̃⁰, θ̃¹, …`, the last one of the
+/// returned model, and whose iterations are `T̃`.
+pub type IncrementalReport = EmReport;
 
 /// Refines `gmm`, fitted on `samples` (`M`) points, with `new` (rows `[x, y, z, s]`, `M̃`
 /// of them) by eq. 30–35 (module doc). Returns the refined model and `M + M̃`.
@@ -78,28 +71,10 @@ pub fn refine(
         .collect();
     let sigma0 = gmm.covariances();
 
-    let mut current = gmm.clone();
-    let mut history = Vec::new();
-    let mut iterations = 0;
-    let mut converged = false;
-    loop {
-        // Eq. 30–31 (and eq. 11 for the stop test): statistics about the current means,
-        // `first = Σ p̃ (ζ̃ − μ̃ᵗ)`, `second = Σ p̃ (ζ̃ − μ̃ᵗ)(ζ̃ − μ̃ᵗ)ᵀ`.
-        let e = current.e_step(new)?;
-        let ll = e.log_likelihood;
-        if let Some(&prev) = history.last() {
-            let prev: f64 = prev;
-            // Eq. 29 as |L^{t+1}/L^t − 1| < C, written without the division.
-            if (ll - prev).abs() < opts.stop * prev.abs() {
-                history.push(ll);
-                converged = true;
-                break;
-            }
-        }
-        history.push(ll);
-        if iterations == opts.max_iter {
-            break;
-        }
+    // Eq. 30–31 (and eq. 11 for the stop test) are the E-step of [`iterate`]: statistics
+    // about the current means, `first = Σ p̃ (ζ̃ − μ̃ᵗ)`, `second = Σ p̃ (ζ̃ − μ̃ᵗ)(ζ̃ − μ̃ᵗ)ᵀ`;
+    // eq. 29 is its stop test, |L^{t+1}/L^t − 1| < C written without the division.
+    let m_step = |current: &Gmm<Euclidean>, e: &EStep| {
         let mut priors = Vec::with_capacity(k);
         let mut means = Vec::with_capacity(k);
         let mut covs = Vec::with_capacity(k);
@@ -141,18 +116,17 @@ pub fn refine(
         for p in &mut priors {
             *p /= sum;
         }
-        current = Gmm::new(R4, priors, means, covs)?;
-        iterations += 1;
-    }
-    Ok((
-        current,
-        samples + new.len() as u64 / R4.dim as u64,
-        IncrementalReport {
-            log_likelihood: history,
-            iterations,
-            converged,
-        },
-    ))
+        Gmm::new(R4, priors, means, covs)
+    };
+    let (refined, report) = iterate(
+        gmm.clone(),
+        new,
+        opts.stop,
+        opts.max_iter,
+        |_, _| {},
+        m_step,
+    )?;
+    Ok((refined, samples + new.len() as u64 / R4.dim as u64, report))
 }
 
 #[cfg(test)]
