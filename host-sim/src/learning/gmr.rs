@@ -17,10 +17,11 @@
 
 use nalgebra::{DMatrix, DVector, Matrix6, Vector6};
 use shared::gaussian::estimate::{FrechetOptions, moment_match};
+use shared::wire::cov::pack6;
 use shared::wire::table::{TRAJECTORY_CAPACITY, TrajectorySample};
 use shared::{Gaussian, Pose};
 
-use super::em::Gmm;
+use super::em::{Gmm, log_normal};
 use super::error::{LearnError, Result};
 use super::manifold::{Euclidean, TimePose, pose_of};
 
@@ -113,7 +114,7 @@ fn split(
     let log_det: f64 = (0..ii.nrows())
         .map(|i| 2.0 * chol.l_dirty()[(i, i)].ln())
         .sum();
-    let log_n = -0.5 * (inputs.len() as f64 * 1.837_877_066_409_345_5 + log_det + dx.dot(&a));
+    let log_n = log_normal(inputs.len(), log_det, dx.dot(&a));
     let cond = &oo - &gain * oi.transpose();
     Ok(Split {
         log_w: prior.ln() + log_n,
@@ -266,37 +267,14 @@ pub fn predict_time(gmm: &Gmm<TimePose>, t: f64) -> Result<Gaussian<f64>> {
     Ok(moment_match(&w, &g, FRECHET)?)
 }
 
-/// The firmware's sample of a Gaussian at time `t` (f32, row-major upper triangle).
+/// The firmware's sample of a Gaussian at time `t` (f32; the covariance as the wire's
+/// upper triangle, [`pack6`]).
 pub fn to_sample(t: f64, g: &Gaussian<f64>) -> TrajectorySample {
-    let a = g.mean().to_array();
-    let c = g.cov();
-    let mut cov_upper = [0.0f32; 21];
-    let mut k = 0;
-    for i in 0..6 {
-        for j in i..6 {
-            cov_upper[k] = c[(i, j)] as f32;
-            k += 1;
-        }
-    }
     TrajectorySample {
         t: t as f32,
-        mean: a.map(|v| v as f32),
-        cov_upper,
+        mean: g.mean().to_array().map(|v| v as f32),
+        cov_upper: pack6(g.cov()),
     }
-}
-
-/// The inverse of [`to_sample`]'s covariance packing.
-pub fn cov_from_upper(u: &[f32; 21]) -> Matrix6<f64> {
-    let mut m = Matrix6::zeros();
-    let mut k = 0;
-    for i in 0..6 {
-        for j in i..6 {
-            m[(i, j)] = f64::from(u[k]);
-            m[(j, i)] = f64::from(u[k]);
-            k += 1;
-        }
-    }
-    m
 }
 
 /// The trajectory table (seed 000 §V-A): eq. 14 at `samples` equally spaced normalised

@@ -11,12 +11,12 @@ use std::path::Path;
 use anyhow::{Result, anyhow};
 use nalgebra::{Matrix2, SymmetricEigen};
 use plotters::prelude::*;
+use shared::wire::cov::unpack6;
 use shared::wire::table::TrajectorySample;
 
 use crate::learning::data::Demo;
 use crate::learning::dtw::Aligned;
 use crate::learning::em::Gmm;
-use crate::learning::gmr::cov_from_upper;
 use crate::learning::manifold::TimePose;
 
 /// A 2σ ellipse of the 2×2 covariance `c` centred at `(cx, cy)`, as a polygon.
@@ -201,7 +201,7 @@ pub fn fig4(
         table
             .iter()
             .map(|s| {
-                let c = cov_from_upper(&s.cov_upper);
+                let c = unpack6::<f64>(&s.cov_upper);
                 let v = |i: usize| {
                     if i == 0 {
                         f64::from(s.t)
