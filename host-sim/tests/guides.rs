@@ -3,6 +3,8 @@
 //! batch EM, the refine-or-create decision of eq. 36–40, revert, crash safety, CLI, bad
 //! input.
 
+mod support;
+
 use std::path::Path;
 use std::process::Command;
 
@@ -17,31 +19,24 @@ use host_sim::learning::guides::incremental::refine;
 use host_sim::learning::guides::init_default;
 use host_sim::learning::guides::library::Library;
 use host_sim::learning::manifold::Euclidean;
-use nalgebra::{DMatrix, Vector3};
+use nalgebra::Vector3;
 use serde_json::Value;
+use support::{dmat, mat, vecf};
 
 fn refs() -> Value {
     serde_json::from_str(include_str!("data/guide_refs.json")).expect("reference JSON")
 }
 
-fn vecf(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
-
-fn dmat(v: &Value) -> DMatrix<f64> {
-    let rows: Vec<Vec<f64>> = v.as_array().unwrap().iter().map(vecf).collect();
-    DMatrix::from_row_iterator(rows.len(), rows[0].len(), rows.into_iter().flatten())
+/// The rows of a JSON matrix, concatenated (a demonstration's points).
+fn flat(v: &Value) -> Vec<f64> {
+    mat(v).concat()
 }
 
 fn gmm_of(priors: &Value, means: &Value, covs: &Value) -> Gmm<Euclidean> {
     Gmm::new(
         R4,
         vecf(priors),
-        means.as_array().unwrap().iter().map(vecf).collect(),
+        mat(means),
         covs.as_array().unwrap().iter().map(dmat).collect(),
     )
     .unwrap()
@@ -77,12 +72,7 @@ fn gmr_mean_derivative_and_eq17_match_the_gmr_package() {
         );
     }
     // Eq. 11 of the new demonstration, the building block of the relative likelihood.
-    let new: Vec<f64> = r["new_demo"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .flat_map(vecf)
-        .collect();
+    let new: Vec<f64> = flat(&r["new_demo"]);
     let ll = g.log_likelihood(&new).unwrap();
     let want = r["new_demo_score"].as_f64().unwrap();
     assert!((ll - want).abs() < 1e-10 * want.abs(), "{ll} vs {want}");
@@ -93,12 +83,7 @@ fn incremental_em_matches_the_numpy_reference() {
     let r = refs();
     let g = gmm_of(&r["priors"], &r["means"], &r["covariances"]);
     let inc = &r["incremental"];
-    let new: Vec<f64> = r["new_demo"]
-        .as_array()
-        .unwrap()
-        .iter()
-        .flat_map(vecf)
-        .collect();
+    let new: Vec<f64> = flat(&r["new_demo"]);
     let opts = GuideOptions {
         components: 5,
         reg_covar: inc["reg_covar"].as_f64().unwrap(),

@@ -2,32 +2,18 @@
 //! acceptance). The reference file is written by `tests/reference/gen_learning_refs.py`
 //! (see its docstring for how the starting points are matched and how to rerun it).
 
+mod support;
+
 use host_sim::learning::em::{EmOptions, Gmm, Init, fit};
 use host_sim::learning::gmr::condition;
 use host_sim::learning::manifold::Euclidean;
 use nalgebra::DMatrix;
 use serde_json::Value;
+use support::{dmat, mat, vecf};
 
 fn refs() -> Value {
     let s = include_str!("data/learning_refs.json");
     serde_json::from_str(s).expect("reference JSON")
-}
-
-fn vecf(v: &Value) -> Vec<f64> {
-    v.as_array()
-        .unwrap()
-        .iter()
-        .map(|x| x.as_f64().unwrap())
-        .collect()
-}
-
-fn mat(v: &Value) -> Vec<Vec<f64>> {
-    v.as_array().unwrap().iter().map(vecf).collect()
-}
-
-fn dmat(v: &Value) -> DMatrix<f64> {
-    let rows = mat(v);
-    DMatrix::from_row_iterator(rows.len(), rows[0].len(), rows.into_iter().flatten())
 }
 
 fn rel(a: f64, b: f64) -> f64 {

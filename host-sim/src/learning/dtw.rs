@@ -95,21 +95,7 @@ pub fn dtw(
             let prev = if i == 0 && j == 0 {
                 0.0
             } else {
-                let diag = if i > 0 && j > 0 {
-                    acc[(i - 1) * m + j - 1]
-                } else {
-                    f64::INFINITY
-                };
-                let up = if i > 0 {
-                    acc[(i - 1) * m + j]
-                } else {
-                    f64::INFINITY
-                };
-                let left = if j > 0 {
-                    acc[i * m + j - 1]
-                } else {
-                    f64::INFINITY
-                };
+                let (diag, up, left) = predecessors(&acc, m, i, j);
                 diag.min(up).min(left)
             };
             acc[i * m + j] = c + prev;
@@ -124,21 +110,7 @@ pub fn dtw(
     let mut path = vec![(n - 1, m - 1)];
     let (mut i, mut j) = (n - 1, m - 1);
     while i > 0 || j > 0 {
-        let diag = if i > 0 && j > 0 {
-            acc[(i - 1) * m + j - 1]
-        } else {
-            f64::INFINITY
-        };
-        let up = if i > 0 {
-            acc[(i - 1) * m + j]
-        } else {
-            f64::INFINITY
-        };
-        let left = if j > 0 {
-            acc[i * m + j - 1]
-        } else {
-            f64::INFINITY
-        };
+        let (diag, up, left) = predecessors(&acc, m, i, j);
         if diag <= up && diag <= left {
             i -= 1;
             j -= 1;
@@ -151,6 +123,17 @@ pub fn dtw(
     }
     path.reverse();
     Ok((total, path))
+}
+
+/// The accumulated costs of the symmetric1 predecessors of cell `(i, j)` in the row-major
+/// `acc` of row length `m`: `(i−1, j−1)`, `(i−1, j)`, `(i, j−1)`, ∞ off the grid.
+fn predecessors(acc: &[f64], m: usize, i: usize, j: usize) -> (f64, f64, f64) {
+    let at = |i: Option<usize>, j: Option<usize>| match (i, j) {
+        (Some(i), Some(j)) => acc[i * m + j],
+        _ => f64::INFINITY,
+    };
+    let (pi, pj) = (i.checked_sub(1), j.checked_sub(1));
+    (at(pi, pj), at(pi, Some(j)), at(Some(i), pj))
 }
 
 /// For every reference index `0..n`, the inclusive range of sequence indices the path
