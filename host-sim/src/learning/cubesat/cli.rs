@@ -126,6 +126,40 @@ fn read_means(path: &Path, width: usize, k: usize) -> anyhow::Result<Vec<Vec<f64
     Ok(means)
 }
 
+/// With `--means-init`, the initial means of width `width` and the initialisation's name.
+fn means_init(
+    a: &TrainArgs,
+    width: usize,
+    opts: &mut EmOptions,
+    init_name: &mut String,
+) -> anyhow::Result<()> {
+    if let Some(f) = &a.means_init {
+        opts.init = Init::Means(read_means(f, width, a.components)?);
+        *init_name = format!("means:{}", f.display());
+    }
+    Ok(())
+}
+
+/// The model file's record of a training run with `opts` on `demos` files.
+fn training_record(
+    opts: &EmOptions,
+    init: String,
+    demos: usize,
+    dtw: Option<String>,
+    seconds: f64,
+) -> Training {
+    Training {
+        reg_covar: opts.reg_covar,
+        tol: opts.tol,
+        max_iter: opts.max_iter,
+        init,
+        seed: opts.seed,
+        demos,
+        dtw,
+        seconds,
+    }
+}
+
 /// Runs `host-sim train`.
 ///
 /// # Errors
@@ -159,10 +193,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     let started;
     let (model, summary) = match a.space {
         Space::Pose => {
-            if let Some(f) = &a.means_init {
-                opts.init = Init::Means(read_means(f, width, a.components)?);
-                init_name = format!("means:{}", f.display());
-            }
+            means_init(&a, width, &mut opts, &mut init_name)?;
             let demos = read_demo_dir(&a.demos)?;
             let dtw = DtwOptions {
                 orientation_weight: a.dtw_rho,
@@ -178,22 +209,14 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
                 plot::fig4(p, &demos, &aligned, &gmm, &table)
                     .with_context(|| format!("writing {}", p.display()))?;
             }
-            let training = Training {
-                reg_covar: opts.reg_covar,
-                tol: opts.tol,
-                max_iter: opts.max_iter,
-                init: init_name,
-                seed: opts.seed,
-                demos: demos.len(),
-                dtw: Some(format!(
-                    "reference = demonstration {} ({} samples), rho = {} m/rad, band = {:?}",
-                    aligned.reference,
-                    demos[aligned.reference].len(),
-                    dtw.orientation_weight,
-                    dtw.band
-                )),
-                seconds,
-            };
+            let dtw_note = format!(
+                "reference = demonstration {} ({} samples), rho = {} m/rad, band = {:?}",
+                aligned.reference,
+                demos[aligned.reference].len(),
+                dtw.orientation_weight,
+                dtw.band
+            );
+            let training = training_record(&opts, init_name, demos.len(), Some(dtw_note), seconds);
             (
                 ModelFile::new(&gmm, TimePose.layout(), &report, n, training),
                 (report, n, demos.len()),
@@ -204,10 +227,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
             let m = Euclidean {
                 dim: data.columns.len(),
             };
-            if let Some(f) = &a.means_init {
-                opts.init = Init::Means(read_means(f, m.dim, a.components)?);
-                init_name = format!("means:{}", f.display());
-            }
+            means_init(&a, m.dim, &mut opts, &mut init_name)?;
             started = Instant::now();
             let (gmm, report) = fit(&m, &data.values, &opts, on_iter)?;
             let seconds = started.elapsed().as_secs_f64();
@@ -217,16 +237,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
             } else {
                 1
             };
-            let training = Training {
-                reg_covar: opts.reg_covar,
-                tol: opts.tol,
-                max_iter: opts.max_iter,
-                init: init_name,
-                seed: opts.seed,
-                demos: files,
-                dtw: None,
-                seconds,
-            };
+            let training = training_record(&opts, init_name, files, None, seconds);
             let n = data.rows();
             let layout = Layout::Euclidean {
                 columns: data.columns,
