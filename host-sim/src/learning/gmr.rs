@@ -300,10 +300,19 @@ pub fn trajectory_table(gmm: &Gmm<TimePose>, samples: usize) -> Result<Vec<Traje
 /// [`LearnError::TableTooLarge`] above [`TRAJECTORY_CAPACITY`], [`LearnError::TableTooSmall`]
 /// below 2.
 pub fn check_table_size(samples: usize) -> Result<()> {
-    if samples > TRAJECTORY_CAPACITY {
+    check_samples(samples, TRAJECTORY_CAPACITY)
+}
+
+/// Checks that a table of `samples` can be interpolated (at least 2) and fits a firmware
+/// table of `capacity` (trajectory or guide).
+///
+/// # Errors
+/// [`LearnError::TableTooLarge`], [`LearnError::TableTooSmall`].
+pub fn check_samples(samples: usize, capacity: usize) -> Result<()> {
+    if samples > capacity {
         return Err(LearnError::TableTooLarge {
             requested: samples,
-            capacity: TRAJECTORY_CAPACITY,
+            capacity,
         });
     }
     if samples < 2 {

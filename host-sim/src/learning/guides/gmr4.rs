@@ -28,6 +28,7 @@
 use std::path::Path;
 
 use nalgebra::{DMatrix, Matrix3, Vector3};
+use shared::wire::cov::pack3;
 use shared::wire::table::{GUIDE_CAPACITY, GUIDE_TABLE_MAX_LEN, GuideSample, GuideTable};
 
 use crate::learning::data::read_numeric;
@@ -178,15 +179,7 @@ pub fn covariance(gmm: &Gmm<Euclidean>, s: f64) -> Result<Matrix3<f64>> {
 /// [`LearnError::TableTooLarge`] above [`GUIDE_CAPACITY`], [`LearnError::TableTooSmall`]
 /// below 2, and those of [`mean`].
 pub fn guide_table(gmm: &Gmm<Euclidean>, samples: usize) -> Result<Vec<GuideSample>> {
-    if samples > GUIDE_CAPACITY {
-        return Err(LearnError::TableTooLarge {
-            requested: samples,
-            capacity: GUIDE_CAPACITY,
-        });
-    }
-    if samples < 2 {
-        return Err(LearnError::TableTooSmall(samples));
-    }
+    gmr::check_samples(samples, GUIDE_CAPACITY)?;
     check_guide(gmm)?;
     (0..samples)
         .map(|i| {
@@ -200,14 +193,7 @@ pub fn guide_table(gmm: &Gmm<Euclidean>, samples: usize) -> Result<Vec<GuideSamp
                 s: s as f32,
                 mean: [f(m[0]), f(m[1]), f(m[2])],
                 dmean: [f(d[0]), f(d[1]), f(d[2])],
-                cov_upper: [
-                    f(c[(0, 0)]),
-                    f(c[(0, 1)]),
-                    f(c[(0, 2)]),
-                    f(c[(1, 1)]),
-                    f(c[(1, 2)]),
-                    f(c[(2, 2)]),
-                ],
+                cov_upper: pack3(&Matrix3::from_fn(|i, j| c[(i, j)])),
             })
         })
         .collect()
