@@ -118,6 +118,19 @@ fn riemannian() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// Times `run` (wall and CPU) and prints the time per call of its `calls` calls, with the
+/// checksum it returns (which keeps the work from being optimised away).
+fn per_call(name: &str, calls: usize, run: impl FnOnce() -> f64) {
+    let (t, c) = (Instant::now(), cpu());
+    let acc = run();
+    let per = (t.elapsed().as_secs_f64(), cpu() - c);
+    println!(
+        "{name}: {:.1} ns wall, {:.1} ns CPU per call ({acc:.3})",
+        per.0 / calls as f64 * 1e9,
+        per.1 / calls as f64 * 1e9
+    );
+}
+
 /// Where the time of a Riemannian E-step goes (diagnostics for docs/learning.md).
 fn micro() -> anyhow::Result<()> {
     use host_sim::learning::manifold::Manifold;
@@ -141,35 +154,28 @@ fn micro() -> anyhow::Result<()> {
     };
     let (g, _) = fit(&TimePose, &points, &opts, |_, _| {})?;
     let n = points.len() / 8;
-    let mut u = [0.0; 7];
-    let (t, c) = (Instant::now(), cpu());
+    let calls = n * g.len();
     let mut acc = 0.0;
-    for x in points.chunks_exact(8) {
-        for m in g.means() {
-            TimePose.log(m, x, &mut u);
-            acc += u[5];
+    per_call("TimePose::log", calls, || {
+        let mut u = [0.0; 7];
+        for x in points.chunks_exact(8) {
+            for m in g.means() {
+                TimePose.log(m, x, &mut u);
+                acc += u[5];
+            }
         }
-    }
-    let per = (t.elapsed().as_secs_f64(), cpu() - c);
-    println!(
-        "TimePose::log: {:.1} ns wall, {:.1} ns CPU per call ({acc:.3})",
-        per.0 / (n * g.len()) as f64 * 1e9,
-        per.1 / (n * g.len()) as f64 * 1e9
-    );
-    let (t, c) = (Instant::now(), cpu());
-    let mut tail = [0.0; 3];
-    for x in points.chunks_exact(8) {
-        for m in g.means() {
-            TimePose.log_tail(m, x, &mut tail);
-            acc += tail[1];
+        acc
+    });
+    per_call("TimePose::log_tail", calls, || {
+        let mut tail = [0.0; 3];
+        for x in points.chunks_exact(8) {
+            for m in g.means() {
+                TimePose.log_tail(m, x, &mut tail);
+                acc += tail[1];
+            }
         }
-    }
-    let per = (t.elapsed().as_secs_f64(), cpu() - c);
-    println!(
-        "TimePose::log_tail: {:.1} ns wall, {:.1} ns CPU per call ({acc:.3})",
-        per.0 / (n * g.len()) as f64 * 1e9,
-        per.1 / (n * g.len()) as f64 * 1e9
-    );
+        acc
+    });
     // How many components are within 50 / 40 / 30 nats of each sample's best.
     let r = g.responsibilities(&points)?;
     for nats in [50.0f64, 40.0, 30.0] {
