@@ -60,8 +60,8 @@
 //! ChaCha8 generator seeded with the given seed.
 //!
 //! ## Files
-//! This file holds the model, the M-step and the loop; `estep.rs` the single pass and the
-//! densities, `init.rs` the starting mixture (k-means++, time bins, hard labels).
+//! The model, the M-step and the loop are here; the single pass and the densities in
+//! `em/estep.rs`, the starting mixture (k-means++, time bins, hard labels) in `em/init.rs`.
 
 mod estep;
 mod init;
