@@ -531,15 +531,21 @@ mod tests {
     use super::*;
     use nalgebra::Matrix6;
 
-    #[test]
-    fn gate_has_a_dead_zone_plateau() {
-        let cfg = Config::default();
+    /// Connector F and one expert at its contact pose.
+    fn expert_at_f() -> (cubesat::Connector, Expert) {
         let f = cubesat::connector('F').unwrap();
         let e = Expert {
             id: 1,
             mean: f.contact(),
             cov: Matrix6::identity(),
         };
+        (f, e)
+    }
+
+    #[test]
+    fn gate_has_a_dead_zone_plateau() {
+        let cfg = Config::default();
+        let (f, e) = expert_at_f();
         let [x, y, _] = f.centre;
         assert!((gate(&cfg, &e, x, y) - 1.0).abs() < 1e-12);
         assert!(
@@ -557,12 +563,7 @@ mod tests {
     fn gating_png_has_the_map_and_a_colour_bar() {
         use layout::*;
         let cfg = Config::default();
-        let f = cubesat::connector('F').unwrap();
-        let e = Expert {
-            id: 1,
-            mean: f.contact(),
-            cov: Matrix6::identity(),
-        };
+        let (_, e) = expert_at_f();
         let dir = tempfile::tempdir().unwrap();
         let file = dir.path().join("gating.png");
         gating(&file, &cfg, &[e]).unwrap();
