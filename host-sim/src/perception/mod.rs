@@ -5,8 +5,8 @@
 //! | module | what | paper |
 //! |---|---|---|
 //! | [`camera`] | pinhole intrinsics from TOML, the mount on the TCP | §IV-A ("in-hand camera") |
-//! | [`render`] | 8-bit grayscale images of the CubeSat backplane: lighting drift, shadows, soft edges, noise, FOV | Fig. 3, §VI-C |
-//! | [`detect`] | Alg. 1: multi-threshold min-area rectangles, groupByXy, convertTo6d, MLE (eq. (5)–(6)), polarity, calibration | Alg. 1 |
+//! | [`render`](mod@render) | 8-bit grayscale images of the CubeSat backplane: lighting drift, shadows, soft edges, noise, FOV | Fig. 3, §VI-C |
+//! | [`detect`](mod@detect) | Alg. 1: multi-threshold min-area rectangles, groupByXy, convertTo6d, MLE (eq. (5)–(6)), polarity, calibration | Alg. 1 |
 //! | [`track`] | association by distance, error-state Kalman filter on R³×S³, track creation/drop | §IV-A, last paragraph |
 //! | [`cli`] | `host-sim detect`, `host-sim render` | — |
 //!
