@@ -89,7 +89,7 @@ fn short_seeded_trial_end_to_end() {
         "bus.log",
         "path.svg",
         "force.svg",
-        "gating.svg",
+        "gating.png",
         "samples.csv",
         "timing.json",
     ] {

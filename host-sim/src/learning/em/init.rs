@@ -6,7 +6,7 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 
-use super::{CHUNK, Gmm, check_ragged};
+use super::{CHUNK, Gmm, check_ragged, sandwich};
 use crate::learning::error::{LearnError, Result};
 use crate::learning::manifold::Manifold;
 
@@ -208,7 +208,7 @@ pub fn from_labels<M: Manifold>(
             Some(given) => {
                 let g = given[j].clone();
                 if let Some(a) = m.transport(&centre, &g) {
-                    cov = &a * cov * a.transpose();
+                    cov = sandwich(&a, &cov);
                 }
                 g
             }

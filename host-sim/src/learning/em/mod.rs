@@ -284,7 +284,7 @@ impl<M: Manifold> Gmm<M> {
             self.manifold
                 .exp(&self.means[k], delta.as_slice(), &mut mean);
             if let Some(a) = self.manifold.transport(&self.means[k], &mean) {
-                cov = &a * cov * a.transpose();
+                cov = sandwich(&a, &cov);
             }
             cov = (&cov + cov.transpose()) * 0.5;
             for i in 0..d {
@@ -321,6 +321,18 @@ fn check_ragged(points: &[f64], amb: usize) -> Result<()> {
         });
     }
     Ok(())
+}
+
+/// `a c aᵀ`, summed in nalgebra's own loop order. With its `std` feature (which imageproc
+/// turns on) nalgebra hands `Dyn` products wider than 5×5 to matrixmultiply, whose FMA kernels
+/// round differently: the EM's numbers must not depend on what else is linked.
+fn sandwich(a: &DMatrix<f64>, c: &DMatrix<f64>) -> DMatrix<f64> {
+    let mul = |x: &DMatrix<f64>, y: &DMatrix<f64>| {
+        DMatrix::from_fn(x.nrows(), y.ncols(), |i, j| {
+            (1..x.ncols()).fold(x[(i, 0)] * y[(0, j)], |s, k| s + x[(i, k)] * y[(k, j)])
+        })
+    };
+    mul(&mul(a, c), &a.transpose())
 }
 
 fn cholesky(c: &DMatrix<f64>) -> std::result::Result<DMatrix<f64>, shared::MathError> {
