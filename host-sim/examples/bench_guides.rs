@@ -8,9 +8,10 @@
 
 use std::time::{Duration, Instant};
 
-use host_sim::learning::guides::demos::{PathDemoConfig, PickPlaceLayout, demonstration};
+use host_sim::learning::guides::demos::{PathDemoConfig, demonstration};
 use host_sim::learning::guides::gmr4::{GuideOptions, fit_guide};
 use host_sim::learning::guides::incremental::refine;
+use host_sim::scenario::pick_place::PickPlaceLayout;
 
 fn best<T>(mut f: impl FnMut() -> T) -> (Duration, T) {
     let mut out = None;

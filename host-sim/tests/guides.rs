@@ -11,7 +11,7 @@ use std::process::Command;
 use host_sim::learning::LearnError;
 use host_sim::learning::em::Gmm;
 use host_sim::learning::guides::cluster::{Choice, Plausibility, decide};
-use host_sim::learning::guides::demos::{PathDemoConfig, PickPlaceLayout, PlaceBox, demonstration};
+use host_sim::learning::guides::demos::{PathDemoConfig, demonstration};
 use host_sim::learning::guides::gmr4::{
     self, GuideOptions, PathDemo, R4, decode_table, fit_guide, read_path_demo,
 };
@@ -19,6 +19,7 @@ use host_sim::learning::guides::incremental::refine;
 use host_sim::learning::guides::init_default;
 use host_sim::learning::guides::library::Library;
 use host_sim::learning::manifold::Euclidean;
+use host_sim::scenario::pick_place::{PickPlaceLayout, PlaceBox};
 use nalgebra::Vector3;
 use serde_json::Value;
 use support::{dmat, mat, vecf};

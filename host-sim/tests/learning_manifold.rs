@@ -3,8 +3,8 @@
 //! data by a fixed rotation rotates the model. Plus determinism and the table's trip to the
 //! firmware's decoder.
 
+use host_sim::learning::cubesat::demos::{DemoConfig, generate};
 use host_sim::learning::cubesat::{pose_em_options, train_poses, trajectory_table};
-use host_sim::learning::demos::{DemoConfig, generate};
 use host_sim::learning::dtw::DtwOptions;
 use host_sim::learning::em::{EmOptions, Init, fit};
 use host_sim::learning::gmr::{self, condition, predict_time};
@@ -204,13 +204,13 @@ fn cubesat_table_reaches_the_firmware_decoder() {
     assert_eq!(table[63].t, 1.0);
     assert!(table.windows(2).all(|w| w[1].t > w[0].t));
     // Ends in the hand-over region above connector E (the demonstrations' end, see
-    // `learning::demos`), with a covariance there far above a close-range detection's;
+    // `learning::cubesat::demos`), with a covariance there far above a close-range detection's;
     // starts near the start pose.
     let e = host_sim::scenario::cubesat::connector('E')
         .unwrap()
         .contact();
     let last = gmr::sample_pose(&table[63]).unwrap();
-    let (lo, hi) = host_sim::learning::demos::HANDOVER_HEIGHT;
+    let (lo, hi) = host_sim::learning::cubesat::demos::HANDOVER_HEIGHT;
     let height = last.position.z - e.position.z;
     assert!((lo..hi).contains(&height), "ends above E: {height}");
     assert!(

@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use host_sim::learning::guides::demos::PickPlaceLayout;
+use host_sim::scenario::pick_place::PickPlaceLayout;
 use host_sim::sim::pick_place::{DISC_RADIUS, path_collisions};
 use serde_json::Value;
 

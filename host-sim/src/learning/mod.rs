@@ -28,7 +28,4 @@ pub mod guides;
 pub mod manifold;
 pub mod model;
 
-/// The CubeSat demonstrator at its former path, for `tests/learning_manifold.rs`; new code
-/// uses [`cubesat::demos`].
-pub use cubesat::demos;
 pub use error::{LearnError, Result};

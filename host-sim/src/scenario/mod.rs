@@ -4,3 +4,4 @@
 //! physics all agree on where things are.
 
 pub mod cubesat;
+pub mod pick_place;

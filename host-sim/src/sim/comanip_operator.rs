@@ -44,7 +44,8 @@ use rand::Rng;
 use rand_distr::{Distribution, Normal};
 use serde::Serialize;
 
-use crate::learning::guides::demos::{PickPlaceLayout, catmull_rom, min_jerk};
+use crate::learning::guides::demos::{catmull_rom, min_jerk};
+use crate::scenario::pick_place::PickPlaceLayout;
 
 /// Parameters of the co-manipulating operator (SI units).
 #[derive(Debug, Clone, Copy, Serialize)]

@@ -137,7 +137,7 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
     // `demos` writes files only; everything else works on the library.
     if let GuidesCommand::Demos { out, demonstrator } = &a.command {
         std::fs::create_dir_all(out).map_err(|e| LearnError::io(out, e))?;
-        let layout = guides::demos::PickPlaceLayout::default();
+        let layout = crate::scenario::pick_place::PickPlaceLayout::default();
         let cfg = demonstrator.config();
         let mut n = 0;
         for bi in 0..layout.boxes.len() {
@@ -259,7 +259,7 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
             println!("{} guide tables -> {}", lib.entries().len(), out.display());
         }
         GuidesCommand::InitDefault(demonstrator) => {
-            let layout = guides::demos::PickPlaceLayout::default();
+            let layout = crate::scenario::pick_place::PickPlaceLayout::default();
             let t = Instant::now();
             let per_box = demonstrator.per_box;
             guides::init_default(&mut lib, &layout, per_box, &demonstrator.config(), &opts)?;

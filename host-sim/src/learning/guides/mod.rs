@@ -19,7 +19,8 @@ pub mod gmr4;
 pub mod incremental;
 pub mod library;
 
-use demos::{PathDemoConfig, PickPlaceLayout, demonstration};
+use crate::scenario::pick_place::PickPlaceLayout;
+use demos::{PathDemoConfig, demonstration};
 use gmr4::GuideOptions;
 use library::Library;
 

@@ -4,7 +4,7 @@
 use nalgebra::Vector3;
 use serde::Serialize;
 
-use crate::learning::guides::demos::{PickPlaceLayout, PlaceBox};
+use crate::scenario::pick_place::{PickPlaceLayout, PlaceBox};
 
 /// The TCP and 8 points on a horizontal circle of `radius` around it.
 pub fn contact_points(tcp: Vector3<f64>, radius: f64) -> [Vector3<f64>; 9] {

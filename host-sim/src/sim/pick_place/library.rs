@@ -6,10 +6,11 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, bail};
 
 use super::{PickPlaceOptions, TABLE_SAMPLES};
-use crate::learning::guides::demos::{PathDemoConfig, PickPlaceLayout, demonstration};
+use crate::learning::guides::demos::{PathDemoConfig, demonstration};
 use crate::learning::guides::gmr4::{self, GuideOptions};
 use crate::learning::guides::library::Library;
 use crate::learning::guides::{cluster, init_default};
+use crate::scenario::pick_place::PickPlaceLayout;
 
 /// A library to upload: its guides' names and table bytes, and where it is stored.
 #[derive(Debug, Clone)]

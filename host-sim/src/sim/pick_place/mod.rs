@@ -2,7 +2,7 @@
 //! against the real `vf-firmware` process over the bus.
 //!
 //! ## World
-//! The layout of [`crate::learning::guides::demos::PickPlaceLayout`] (§7.2, Fig. 11): six
+//! The layout of [`crate::scenario::pick_place::PickPlaceLayout`] (§7.2, Fig. 11): six
 //! discs at the workstation, two per box, three open boxes of increasing difficulty (blue,
 //! brown, black). ONE arm: the remote LWR4 of [`super::arm_node`] (its TCP 0.20 m below the
 //! flange stands for the gripper), pushed at its TCP by the simulated operator of
@@ -11,7 +11,7 @@
 //! (seed 001 eq. (21)/(23)), with every saturation and rate limit of the controller.
 //!
 //! ## Collisions
-//! The box walls are volumes ([`PlaceBox::wall_contains`]: the outer box minus its opening,
+//! The box walls are volumes ([`crate::scenario::pick_place::PlaceBox::wall_contains`]: the outer box minus its opening,
 //! walls 1 cm thick). The detector tests the TCP and 8 points of a circle around it — the
 //! carried disc's rim ([`DISC_RADIUS`]) while a disc is held, the gripper's outline
 //! ([`GRIPPER_RADIUS`]) otherwise — and counts a collision each time some point enters a

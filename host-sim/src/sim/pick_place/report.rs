@@ -5,7 +5,7 @@ use serde::Serialize;
 use shared::config::FixtureEnable;
 
 use super::collisions::CollisionEvent;
-use crate::learning::guides::demos::PickPlaceLayout;
+use crate::scenario::pick_place::PickPlaceLayout;
 use crate::sim::comanip_operator::TaskEvent;
 use crate::sim::report::LinkFigures;
 

@@ -17,7 +17,7 @@ use super::collisions::{CollisionDetector, contact_points};
 use super::library::GuideUpload;
 use super::report::{DiscTime, PickPlaceTrial};
 use super::{DISC_ORDER, DISC_RADIUS, GRIPPER_RADIUS, PickPlaceOptions};
-use crate::learning::guides::demos::PickPlaceLayout;
+use crate::scenario::pick_place::PickPlaceLayout;
 use crate::sim::arm_node::{ArmNode, remote_tool};
 use crate::sim::comanip_operator::{ComanipOperator, Step};
 use crate::sim::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial};
