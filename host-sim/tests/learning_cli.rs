@@ -149,3 +149,23 @@ fn euclidean_training_with_means_init_and_exact_iterations() {
     assert!(!out.status.success());
     assert!(String::from_utf8_lossy(&out.stderr).contains("R1xR3xS3"));
 }
+
+/// A reader that goes away (`host-sim guides list | head -1`) ends the command quietly with
+/// success: `println!` would panic on the closed pipe ("failed printing to stdout").
+#[test]
+fn a_closed_stdout_is_not_a_panic() {
+    let d = tempfile::tempdir().unwrap();
+    let (reader, writer) = std::io::pipe().unwrap();
+    drop(reader);
+    let out = Command::new(env!("CARGO_BIN_EXE_host-sim"))
+        .args(["guides", "--library"])
+        .arg(d.path())
+        .arg("list")
+        .stdout(writer)
+        .stderr(std::process::Stdio::piped())
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "exit {:?}: {stderr}", out.status);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+}

@@ -344,15 +344,15 @@ pub fn detect_cmd(args: DetectArgs) -> Result<JsonOutput, PerceptionError> {
 pub fn detect(args: DetectArgs) -> anyhow::Result<()> {
     let out_path = args.out.clone();
     let out = detect_cmd(args)?;
-    println!(
+    crate::outln!(
         "{} connector(s) in {} -> {}",
         out.detections.len(),
         out.image,
         out_path.display()
-    );
+    )?;
     for d in &out.detections {
         let m = d.mean;
-        println!(
+        crate::outln!(
             "  #{}: p = ({:.4}, {:.4}, {:.4}) m, q = ({:.4}, {:.4}, {:.4}, {:.4}), N = {}, sd_xy = {:.2} mm",
             d.index,
             m[0],
@@ -364,7 +364,7 @@ pub fn detect(args: DetectArgs) -> anyhow::Result<()> {
             m[6],
             d.samples,
             1e3 * (0.5 * (d.cov[0][0] + d.cov[1][1])).sqrt()
-        );
+        )?;
     }
     Ok(())
 }
@@ -389,13 +389,13 @@ pub fn render_cmd(args: RenderArgs) -> anyhow::Result<()> {
         .filter(|c| c.fully_visible)
         .map(|c| c.name)
         .collect();
-    println!(
+    crate::outln!(
         "{}: {}x{}, gain {:.3}, fully visible: {}",
         args.out.display(),
         img.width(),
         img.height(),
         truth.gain,
         if visible.is_empty() { "none" } else { &visible }
-    );
+    )?;
     Ok(())
 }

@@ -250,7 +250,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
     };
     model.write(&a.out)?;
     let (report, n, files) = summary;
-    println!(
+    crate::outln!(
         "trained {} components on {n} samples from {files} file(s): L = {:.9} after {} \
          iterations ({}), {:.3} s ({:.2} ms/iteration) -> {}",
         a.components,
@@ -264,7 +264,7 @@ pub fn train(a: TrainArgs) -> anyhow::Result<()> {
         model.training.seconds,
         1e3 * model.training.seconds / (report.iterations + 1) as f64,
         a.out.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -298,12 +298,12 @@ pub fn table(a: TableArgs) -> anyhow::Result<()> {
     let samples = gmr::trajectory_table(&gmm, a.samples)?;
     let bytes = gmr::encode(&samples)?;
     write_atomic(&a.out, &bytes)?;
-    println!(
+    crate::outln!(
         "{} samples, {} bytes -> {}",
         samples.len(),
         bytes.len(),
         a.out.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -340,11 +340,11 @@ pub fn demos(a: DemosArgs) -> anyhow::Result<()> {
     };
     let d = write_dir(&cfg, &a.out)?;
     let n: usize = d.iter().map(|d| d.len()).sum();
-    println!(
+    crate::outln!(
         "{} demonstrations, {n} samples -> {}",
         d.len(),
         a.out.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -386,6 +386,6 @@ pub fn plot(a: PlotArgs) -> anyhow::Result<()> {
     )?;
     let table = gmr::trajectory_table(&gmm, a.samples)?;
     plot::fig4(&a.out, &demos, &aligned, &gmm, &table)?;
-    println!("-> {}", a.out.display());
+    crate::outln!("-> {}", a.out.display())?;
     Ok(())
 }

@@ -147,7 +147,7 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
                 n += 1;
             }
         }
-        println!("{n} demonstrations -> {}", out.display());
+        crate::outln!("{n} demonstrations -> {}", out.display())?;
         return Ok(());
     }
     let mut lib = Library::open(&a.library)?;
@@ -158,11 +158,11 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
         GuidesCommand::Demos { .. } => unreachable!("handled above"),
         GuidesCommand::List => {
             if lib.entries().is_empty() {
-                println!("(no guides in {})", lib.dir().display());
+                crate::outln!("(no guides in {})", lib.dir().display())?;
             }
             for (i, e) in lib.entries().iter().enumerate() {
                 let v = e.file.current();
-                println!(
+                crate::outln!(
                     "{i}  {}  version {} of {}  M = {}  K = {}  ({})",
                     e.file.name,
                     v.version,
@@ -170,7 +170,7 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
                     v.samples,
                     v.priors.len(),
                     v.note
-                );
+                )?;
             }
         }
         GuidesCommand::Add {
@@ -182,47 +182,47 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
             let t = Instant::now();
             let out =
                 lib.add_demonstration(&d.points(), &d.name, name.as_deref(), &opts, threshold)?;
-            println!(
+            crate::outln!(
                 "L(theta_ML | demo) = {:.4} (mean log-likelihood, eq. 11)",
                 out.ml_log_likelihood
-            );
+            )?;
             for (n, c) in &out.candidates {
-                println!(
+                crate::outln!(
                     "  {n}: relative likelihood {:.4e} (log {:.3}) {:?}",
                     c.relative,
                     c.log_likelihood - out.ml_log_likelihood,
                     c.plausibility
-                );
+                )?;
             }
             if out.created {
-                println!(
+                crate::outln!(
                     "created guide {} (no relative likelihood > {threshold:.4}) in {:.2?}",
                     out.name,
                     t.elapsed()
-                );
+                )?;
             } else {
                 let it = out.refinement.as_ref().map_or(0, |r| r.iterations);
-                println!(
+                crate::outln!(
                     "refined guide {} -> version {} ({it} incremental EM iterations) in {:.2?}",
                     out.name,
                     out.version,
                     t.elapsed()
-                );
+                )?;
             }
         }
         GuidesCommand::Refine { name, demo } => {
             let d = guides::gmr4::read_path_demo(&demo)?;
             let (g, m, rep) = lib.refine_guide_points(&name, &d.points(), &opts)?;
             let v = lib.update(&name, &g, m, format!("refined with {}", d.name))?;
-            println!(
+            crate::outln!(
                 "refined guide {name} -> version {v}: M = {m}, {} iterations, L = {:.4}",
                 rep.iterations,
                 rep.log_likelihood.last().copied().unwrap_or(f64::NAN)
-            );
+            )?;
         }
         GuidesCommand::Revert { name, to } => {
             let v = lib.revert(&name, to)?;
-            println!("guide {name}: version {v} = version {}", to.unwrap_or(0));
+            crate::outln!("guide {name}: version {v} = version {}", to.unwrap_or(0))?;
         }
         GuidesCommand::Export {
             out,
@@ -256,19 +256,19 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
                 &out.join("guides.json"),
                 serde_json::to_string_pretty(&doc)?.as_bytes(),
             )?;
-            println!("{} guide tables -> {}", lib.entries().len(), out.display());
+            crate::outln!("{} guide tables -> {}", lib.entries().len(), out.display())?;
         }
         GuidesCommand::InitDefault(demonstrator) => {
             let layout = crate::scenario::pick_place::PickPlaceLayout::default();
             let t = Instant::now();
             let per_box = demonstrator.per_box;
             guides::init_default(&mut lib, &layout, per_box, &demonstrator.config(), &opts)?;
-            println!(
+            crate::outln!(
                 "default library ({} guides, {per_box} demonstrations each) -> {} in {:.2?}",
                 layout.boxes.len(),
                 lib.dir().display(),
                 t.elapsed()
-            );
+            )?;
         }
     }
     Ok(())
