@@ -8,7 +8,7 @@ use std::io::{self, Write};
 ///
 /// # Errors
 /// The write failed (a closed pipe gives [`io::ErrorKind::BrokenPipe`]).
-pub fn line(args: std::fmt::Arguments<'_>) -> io::Result<()> {
+pub(crate) fn line(args: std::fmt::Arguments<'_>) -> io::Result<()> {
     let mut out = io::stdout().lock();
     out.write_fmt(args)?;
     out.write_all(b"\n")

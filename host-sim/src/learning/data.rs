@@ -38,7 +38,7 @@ use shared::Pose;
 use super::error::{LearnError, Result};
 
 /// The required header of a pose demonstration.
-pub const POSE_HEADER: [&str; 8] = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"];
+pub(crate) const POSE_HEADER: [&str; 8] = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"];
 
 /// One recorded demonstration: time stamps and TCP poses.
 #[derive(Debug, Clone, PartialEq)]
@@ -66,7 +66,7 @@ impl Demo {
 ///
 /// # Errors
 /// [`LearnError::Io`], and [`LearnError::NoData`] when there is none.
-pub fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
+pub(crate) fn csv_files(dir: &Path) -> Result<Vec<PathBuf>> {
     let rd = std::fs::read_dir(dir).map_err(|e| LearnError::io(dir, e))?;
     let mut files = Vec::new();
     for entry in rd {
@@ -212,7 +212,7 @@ pub fn read_demo_dir(dir: &Path) -> Result<Vec<Demo>> {
 ///
 /// # Errors
 /// [`LearnError::Io`].
-pub fn write_demo(path: &Path, demo: &Demo) -> Result<()> {
+pub(crate) fn write_demo(path: &Path, demo: &Demo) -> Result<()> {
     let io = |e| LearnError::io(path, e);
     let mut w = std::io::BufWriter::new(File::create(path).map_err(io)?);
     writeln!(w, "{}", POSE_HEADER.join(",")).map_err(io)?;
@@ -290,7 +290,7 @@ pub fn read_numeric_path(path: &Path) -> Result<Numeric> {
 ///
 /// # Errors
 /// [`LearnError::Io`].
-pub fn write_numeric(path: &Path, columns: &[String], values: &[f64]) -> Result<()> {
+pub(crate) fn write_numeric(path: &Path, columns: &[String], values: &[f64]) -> Result<()> {
     let io = |e| LearnError::io(path, e);
     let mut w = std::io::BufWriter::new(File::create(path).map_err(io)?);
     writeln!(w, "{}", columns.join(",")).map_err(io)?;

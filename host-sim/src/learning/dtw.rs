@@ -53,7 +53,7 @@ impl Default for DtwOptions {
 /// # Errors
 /// [`LearnError::NoData`] for an empty sequence, [`LearnError::InvalidParameter`] when the
 /// band leaves no path or a cost is NaN.
-pub fn dtw(
+pub(crate) fn dtw(
     n: usize,
     m: usize,
     band: Option<f64>,
@@ -138,7 +138,7 @@ fn predecessors(acc: &[f64], m: usize, i: usize, j: usize) -> (f64, f64, f64) {
 
 /// For every reference index `0..n`, the inclusive range of sequence indices the path
 /// matches to it (contiguous and non-decreasing for a symmetric1 path).
-pub fn matched_ranges(path: &[(usize, usize)], n: usize) -> Vec<(usize, usize)> {
+pub(crate) fn matched_ranges(path: &[(usize, usize)], n: usize) -> Vec<(usize, usize)> {
     let mut out = vec![(usize::MAX, 0); n];
     for &(i, j) in path {
         let r = &mut out[i];

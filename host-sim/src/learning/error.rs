@@ -187,7 +187,7 @@ pub type Result<T, E = LearnError> = std::result::Result<T, E>;
 
 impl LearnError {
     /// An [`LearnError::Io`] for `path`.
-    pub fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
+    pub(crate) fn io(path: impl Into<PathBuf>, source: std::io::Error) -> Self {
         Self::Io {
             path: path.into(),
             source,

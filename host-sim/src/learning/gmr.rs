@@ -68,7 +68,7 @@ impl Conditional {
 
     /// Seed 001 eq. 17: `Σ_vm = Σ β_k² Σ_{k|I}` (the covariance of the guides, which ignores
     /// the spread of the component means).
-    pub fn covariance_eq17(&self) -> DMatrix<f64> {
+    pub(crate) fn covariance_eq17(&self) -> DMatrix<f64> {
         let n = self.means[0].len();
         let mut c = DMatrix::zeros(n, n);
         for (b, s) in self.weights.iter().zip(&self.covariances) {
@@ -190,7 +190,11 @@ pub fn condition(gmm: &Gmm<Euclidean>, inputs: &[usize], x_in: &[f64]) -> Result
 ///
 /// # Errors
 /// As [`condition`].
-pub fn mean_derivative(gmm: &Gmm<Euclidean>, input: usize, x_in: f64) -> Result<DVector<f64>> {
+pub(crate) fn mean_derivative(
+    gmm: &Gmm<Euclidean>,
+    input: usize,
+    x_in: f64,
+) -> Result<DVector<f64>> {
     let inputs = [input];
     let outputs = check_inputs(gmm.manifold().dim, &inputs, &[x_in])?;
     let mut parts = Vec::with_capacity(gmm.len());

@@ -165,7 +165,7 @@ impl Manifold for Euclidean {
 pub struct TimePose;
 
 /// Point coordinates of [`TimePose`].
-pub const TIME_POSE_POINT: [&str; 8] = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"];
+pub(crate) const TIME_POSE_POINT: [&str; 8] = ["t", "x", "y", "z", "qw", "qx", "qy", "qz"];
 /// Tangent coordinates of [`TimePose`].
 pub const TIME_POSE_TANGENT: [&str; 7] = ["t", "x", "y", "z", "wx", "wy", "wz"];
 
@@ -180,7 +180,7 @@ pub fn pose_of(a: &[f64]) -> Pose<f64> {
 
 /// Writes a pose as `[x, y, z, qw, qx, qy, qz]`.
 #[inline]
-pub fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
+pub(crate) fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
     out[..7].copy_from_slice(&p.to_array());
 }
 
@@ -195,7 +195,7 @@ pub fn write_pose(p: &Pose<f64>, out: &mut [f64]) {
 /// bit-identity (which the f64 host EM does not need). `tests::hot_log_is_shared_log` keeps
 /// it equal to `shared`'s to 1e-15 over both ranges.
 #[inline]
-pub fn s3_log_hot(g: &[f64], h: &[f64]) -> [f64; 3] {
+pub(crate) fn s3_log_hot(g: &[f64], h: &[f64]) -> [f64; 3] {
     // r = h · g*  (Hamilton product with the conjugate of the unit quaternion g).
     let (gw, gx, gy, gz) = (g[0], -g[1], -g[2], -g[3]);
     let (hw, hx, hy, hz) = (h[0], h[1], h[2], h[3]);

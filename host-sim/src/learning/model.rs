@@ -28,7 +28,7 @@ use super::error::{LearnError, Result};
 use super::manifold::{Euclidean, Layout, Manifold, TimePose};
 
 /// The `format` tag of this version.
-pub const FORMAT: &str = "host-sim-gmm/1";
+pub(crate) const FORMAT: &str = "host-sim-gmm/1";
 
 /// How the model was trained (informational; not needed to use it).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -201,7 +201,7 @@ impl ModelFile {
     ///
     /// # Errors
     /// [`LearnError::Io`].
-    pub fn write(&self, path: &Path) -> Result<()> {
+    pub(crate) fn write(&self, path: &Path) -> Result<()> {
         let s = serde_json::to_string_pretty(self)
             .map_err(|e| LearnError::InvalidModel(e.to_string()))?;
         write_atomic(path, s.as_bytes())
@@ -213,7 +213,7 @@ impl ModelFile {
 ///
 /// # Errors
 /// [`LearnError::Io`].
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     let tmp = path.with_extension(format!(
         "{}.tmp",
         path.extension().and_then(|e| e.to_str()).unwrap_or("")

@@ -47,7 +47,7 @@ impl Intrinsics {
     /// # Errors
     /// [`PerceptionError::InvalidIntrinsics`] for a zero-size sensor, a non-positive or
     /// non-finite focal length, or a principal point outside the sensor.
-    pub fn validate(&self) -> Result<(), PerceptionError> {
+    pub(crate) fn validate(&self) -> Result<(), PerceptionError> {
         let bad = |m: String| Err(PerceptionError::InvalidIntrinsics(m));
         if self.width == 0 || self.height == 0 || self.width > 1 << 15 || self.height > 1 << 15 {
             return bad(format!("sensor size {}x{}", self.width, self.height));
@@ -71,7 +71,7 @@ impl Intrinsics {
     ///
     /// # Errors
     /// [`PerceptionError::IntrinsicsMismatch`].
-    pub fn check_image(&self, w: u32, h: u32) -> Result<(), PerceptionError> {
+    pub(crate) fn check_image(&self, w: u32, h: u32) -> Result<(), PerceptionError> {
         if (w, h) == (self.width, self.height) {
             Ok(())
         } else {
@@ -85,14 +85,14 @@ impl Intrinsics {
     }
 
     /// Projects a camera-frame point to pixels; `None` behind the camera.
-    pub fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
+    pub(crate) fn project(&self, p: &Vector3<f64>) -> Option<Vector2<f64>> {
         (p.z > 1e-9)
             .then(|| Vector2::new(self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy))
     }
 
     /// The camera-frame ray through pixel `(u, v)`, scaled to `z = 1`.
     #[inline]
-    pub fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
+    pub(crate) fn ray(&self, u: f64, v: f64) -> Vector3<f64> {
         Vector3::new((u - self.cx) / self.fx, (v - self.cy) / self.fy, 1.0)
     }
 }
@@ -152,7 +152,7 @@ impl Camera {
     /// # Errors
     /// [`PerceptionError::CameraParse`] for bad TOML or missing keys,
     /// [`PerceptionError::InvalidIntrinsics`] for unusable values.
-    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, PerceptionError> {
+    pub(crate) fn from_toml_str(text: &str, path: &Path) -> Result<Self, PerceptionError> {
         let file: CameraFile = toml::from_str(text).map_err(|e| PerceptionError::CameraParse {
             path: path.to_path_buf(),
             message: e.to_string(),
@@ -177,7 +177,7 @@ impl Camera {
     ///
     /// # Errors
     /// [`PerceptionError::Io`] and those of [`Camera::from_toml_str`].
-    pub fn from_file(path: &Path) -> Result<Self, PerceptionError> {
+    pub(crate) fn from_file(path: &Path) -> Result<Self, PerceptionError> {
         let text = std::fs::read_to_string(path).map_err(|source| PerceptionError::Io {
             path: path.to_path_buf(),
             source,
@@ -186,7 +186,7 @@ impl Camera {
     }
 
     /// The camera pose in the world for the TCP pose `x_ee` (`x_ee ∘ mount`).
-    pub fn world_pose(&self, x_ee: &Pose<f64>) -> CameraPose {
+    pub(crate) fn world_pose(&self, x_ee: &Pose<f64>) -> CameraPose {
         let r_ee = x_ee.orientation;
         let position = x_ee.position + r_ee * self.mount.position;
         let q = r_ee * self.mount.orientation;
@@ -218,7 +218,7 @@ impl CameraPose {
     }
 
     /// Projects a world point with `k`; `None` behind the camera.
-    pub fn project(&self, k: &Intrinsics, p_world: &Point3<f64>) -> Option<Vector2<f64>> {
+    pub(crate) fn project(&self, k: &Intrinsics, p_world: &Point3<f64>) -> Option<Vector2<f64>> {
         k.project(&self.to_camera(&p_world.coords))
     }
 }

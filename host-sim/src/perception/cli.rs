@@ -216,7 +216,7 @@ fn json_rect(r: &RotatedRect) -> JsonRect {
 }
 
 /// The JSON form of detections.
-pub fn to_json(d: &[Detection]) -> Vec<JsonDetection> {
+pub(crate) fn to_json(d: &[Detection]) -> Vec<JsonDetection> {
     d.iter()
         .enumerate()
         .map(|(index, d)| JsonDetection {

@@ -144,7 +144,7 @@ pub struct Frame {
 
 /// Renders and detects at `x_ee`, matching each detection to the nearest connector
 /// (position within 10 mm).
-pub fn evaluate_at<R: Rng>(
+pub(crate) fn evaluate_at<R: Rng>(
     cfg: &PerceptionConfig,
     x_ee: &Pose<f64>,
     height: f64,

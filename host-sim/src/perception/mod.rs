@@ -30,7 +30,7 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use shared::Pose;
 
-pub use camera::{Camera, Intrinsics};
+pub(crate) use camera::Camera;
 pub use detect::{Detection, DetectorConfig, RotatedRect, detect};
 pub use error::PerceptionError;
 pub use render::{RenderSettings, RenderTruth, render};

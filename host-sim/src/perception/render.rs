@@ -268,7 +268,7 @@ impl Box2 {
 }
 
 /// The lighting gain at time `t_s` (without flicker): the slow drift of [`RenderSettings`].
-pub fn lighting_gain(s: &RenderSettings, t_s: f64) -> f64 {
+pub(crate) fn lighting_gain(s: &RenderSettings, t_s: f64) -> f64 {
     let period = if s.gain_period_s > 0.0 {
         s.gain_period_s
     } else {

@@ -207,7 +207,7 @@ impl Tracker {
 
 /// The error-state Kalman update on R³×S³ of the module documentation. `None` when the
 /// innovation covariance is not SPD (the measurement is skipped).
-pub fn kalman_update(
+pub(crate) fn kalman_update(
     mean: &Pose<f64>,
     p: &Matrix6<f64>,
     z: &Gaussian<f64>,

@@ -25,15 +25,15 @@ use shared::Pose;
 
 /// Board centre in the remote arm's base frame (m): 0.55 m in front of the base, on a
 /// table 0.20 m above the base's mounting plane.
-pub const BOARD_CENTRE: [f64; 3] = [0.55, 0.0, 0.20];
+pub(crate) const BOARD_CENTRE: [f64; 3] = [0.55, 0.0, 0.20];
 /// Board size (m).
-pub const BOARD_SIZE: [f64; 2] = [0.10, 0.10];
+pub(crate) const BOARD_SIZE: [f64; 2] = [0.10, 0.10];
 /// Connector footprint (m): long side along x when not rotated.
-pub const CONNECTOR_SIZE: [f64; 2] = [0.020, 0.006];
+pub(crate) const CONNECTOR_SIZE: [f64; 2] = [0.020, 0.006];
 /// Connector height above the board (m).
-pub const CONNECTOR_HEIGHT: f64 = 0.006;
+pub(crate) const CONNECTOR_HEIGHT: f64 = 0.006;
 /// Connector pitch (m).
-pub const PITCH: f64 = 0.030;
+pub(crate) const PITCH: f64 = 0.030;
 /// Length scale `l_x = l_y = l_z` of the gating function eq. (8) for this board (m).
 ///
 /// Seed 000 §VI quotes 0.06 m, but with connectors 30 mm apart (the paper's own figure: the
@@ -45,17 +45,17 @@ pub const PITCH: f64 = 0.030;
 /// paper says l_i "adjust the gating function to the scale of the problem"; 6 mm makes the
 /// neighbour's gate exp(−½·(25/6)²) ≈ 2·10⁻⁴ at the target, so Σ_VS ≈ Σ_F there, while halfway
 /// between two connectors the gates are equal and the fixture is soft (switching stays possible).
-pub const GATE_LENGTH: f64 = 0.006;
+pub(crate) const GATE_LENGTH: f64 = 0.006;
 /// Insertion tolerance (seed 000 §VI-C): lateral position error (m).
-pub const TOL_POSITION: f64 = 0.7e-3;
+pub(crate) const TOL_POSITION: f64 = 0.7e-3;
 /// Insertion tolerance: rotation about the insertion axis (rad), 4°.
-pub const TOL_YAW: f64 = 4.0 * core::f64::consts::PI / 180.0;
+pub(crate) const TOL_YAW: f64 = 4.0 * core::f64::consts::PI / 180.0;
 /// Insertion tolerance: tilt of the insertion axis (rad), 2°.
-pub const TOL_TILT: f64 = 2.0 * core::f64::consts::PI / 180.0;
+pub(crate) const TOL_TILT: f64 = 2.0 * core::f64::consts::PI / 180.0;
 /// Mating depth: the TCP travels this far below first contact to be inserted (m).
-pub const MATING_DEPTH: f64 = 0.004;
+pub(crate) const MATING_DEPTH: f64 = 0.004;
 /// Height above the board where the manipulation time starts (seed 000: 10 cm).
-pub const MANIPULATION_START_HEIGHT: f64 = 0.10;
+pub(crate) const MANIPULATION_START_HEIGHT: f64 = 0.10;
 
 /// One backplane connector.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -29,16 +29,16 @@ use super::dynamics::{ArmDynamics, JointStateF64, Payload};
 /// Flange → remote TCP: the gripper (0.12 m) plus the held subsystem down to its connector
 /// face (0.08 m) along the flange z axis: 0.20 m, no rotation. The TCP's z axis is the
 /// insertion direction (see `scenario::cubesat`).
-pub const REMOTE_TOOL_Z: f64 = 0.20;
+pub(crate) const REMOTE_TOOL_Z: f64 = 0.20;
 /// Flange → input handle: a 0.10 m handle along the flange z axis.
-pub const INPUT_TOOL_Z: f64 = 0.10;
+pub(crate) const INPUT_TOOL_Z: f64 = 0.10;
 /// Cycles a command is held when the next one is missing.
-pub const HOLD_TICKS: u32 = 3;
+pub(crate) const HOLD_TICKS: u32 = 3;
 /// Joint damping of the drives when not enabled or in safe stop (N·m·s/rad).
-pub const BRAKE_DAMPING: f64 = 20.0;
+pub(crate) const BRAKE_DAMPING: f64 = 20.0;
 
 /// [`REMOTE_TOOL_Z`] as a pose in the flange frame.
-pub fn remote_tool() -> Pose<f64> {
+pub(crate) fn remote_tool() -> Pose<f64> {
     Pose::new(
         Vector3::new(0.0, 0.0, REMOTE_TOOL_Z),
         UnitQuaternion::identity(),
@@ -46,7 +46,7 @@ pub fn remote_tool() -> Pose<f64> {
 }
 
 /// [`INPUT_TOOL_Z`] as a pose in the flange frame.
-pub fn input_tool() -> Pose<f64> {
+pub(crate) fn input_tool() -> Pose<f64> {
     Pose::new(
         Vector3::new(0.0, 0.0, INPUT_TOOL_Z),
         UnitQuaternion::identity(),
@@ -80,7 +80,7 @@ fn merge(bodies: &[(f64, Vector3<f64>, Matrix3<f64>)]) -> Payload {
 /// a 0.9 kg parallel gripper (0.08 × 0.08 × 0.12 m box centred 0.06 m out), the 0.25 kg
 /// CubeSat subsystem (a 0.095 × 0.09 × 0.02 m board stack hanging 0.16 m out), and a 0.1 kg
 /// camera CAM1 beside the gripper (0.05 m off-axis, 0.06 m out).
-pub fn remote_payload() -> Payload {
+pub(crate) fn remote_payload() -> Payload {
     merge(&[
         (
             0.9,
@@ -101,7 +101,7 @@ pub fn remote_payload() -> Payload {
 }
 
 /// The input device's handle: 0.3 kg, a 0.03 × 0.03 × 0.10 m grip centred 0.05 m out.
-pub fn input_payload() -> Payload {
+pub(crate) fn input_payload() -> Payload {
     merge(&[(
         0.3,
         Vector3::new(0.0, 0.0, 0.05),
@@ -156,7 +156,7 @@ impl ArmNode {
     }
 
     /// The remote arm: LWR4 with [`remote_tool`] and [`remote_payload`].
-    pub fn remote(q0: [f64; JOINTS]) -> Self {
+    pub(crate) fn remote(q0: [f64; JOINTS]) -> Self {
         let model = ArmModel::lwr4()
             .with_tool(remote_tool())
             .unwrap_or_else(|_| ArmModel::lwr4());
@@ -168,7 +168,7 @@ impl ArmNode {
     }
 
     /// The input device: LWR4 with [`input_tool`] and [`input_payload`].
-    pub fn input(q0: [f64; JOINTS]) -> Self {
+    pub(crate) fn input(q0: [f64; JOINTS]) -> Self {
         let model = ArmModel::lwr4()
             .with_tool(input_tool())
             .unwrap_or_else(|_| ArmModel::lwr4());
@@ -180,7 +180,7 @@ impl ArmNode {
     }
 
     /// Which arm.
-    pub fn arm(&self) -> Arm {
+    pub(crate) fn arm(&self) -> Arm {
         self.arm
     }
 
@@ -200,14 +200,14 @@ impl ArmNode {
     }
 
     /// The TCP pose and twist `J q̇`.
-    pub fn tcp(&self) -> (Pose<f64>, Vector6<f64>) {
+    pub(crate) fn tcp(&self) -> (Pose<f64>, Vector6<f64>) {
         let q: [f64; JOINTS] = self.state.q.into();
         let (x, j) = self.dynamics.model().fk_and_jacobian(&q);
         (x, j * self.state.dq)
     }
 
     /// The joint-state message of this cycle (tick `tick`).
-    pub fn joint_state(&self, tick: u32) -> Message {
+    pub(crate) fn joint_state(&self, tick: u32) -> Message {
         let mut flags = joint_flags::VALID | joint_flags::ENABLED;
         if self.at_limit {
             flags |= joint_flags::AT_LIMIT;
@@ -225,7 +225,7 @@ impl ArmNode {
     }
 
     /// Takes a received message; returns true when it was this arm's torque command.
-    pub fn receive(&mut self, msg: &Message) -> bool {
+    pub(crate) fn receive(&mut self, msg: &Message) -> bool {
         match msg {
             Message::TorqueCommand(c) if c.arm == self.arm => {
                 self.command = Some(*c);
@@ -238,7 +238,7 @@ impl ArmNode {
     }
 
     /// True when a command arrived since the last [`ArmNode::step`].
-    pub fn has_fresh_command(&self) -> bool {
+    pub(crate) fn has_fresh_command(&self) -> bool {
         self.fresh
     }
 

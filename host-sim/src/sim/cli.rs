@@ -161,7 +161,7 @@ impl RunArgs {
     ///
     /// # Errors
     /// A firmware path that cannot be derived.
-    pub fn options(self) -> anyhow::Result<RunOptions> {
+    pub(crate) fn options(self) -> anyhow::Result<RunOptions> {
         let firmware = if self.connect {
             FirmwareLaunch::Connect
         } else {

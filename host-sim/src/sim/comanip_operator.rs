@@ -49,7 +49,7 @@ use crate::scenario::pick_place::PickPlaceLayout;
 
 /// Parameters of the co-manipulating operator (SI units).
 #[derive(Debug, Clone, Copy, Serialize)]
-pub struct ComanipParams {
+pub(crate) struct ComanipParams {
     /// Hand stiffness (N/m).
     pub k_hand: f64,
     /// Hand damping (N·s/m).
@@ -210,7 +210,7 @@ impl Movement {
 
 /// The operator of one trial.
 #[derive(Debug, Clone)]
-pub struct ComanipOperator {
+pub(crate) struct ComanipOperator {
     p: ComanipParams,
     layout: PickPlaceLayout,
     order: Vec<usize>,
@@ -286,17 +286,17 @@ impl ComanipOperator {
     }
 
     /// What the operator is doing.
-    pub fn step_kind(&self) -> Step {
+    pub(crate) fn step_kind(&self) -> Step {
         self.step
     }
 
     /// The disc being handled (index into the layout), if any.
-    pub fn disc(&self) -> Option<usize> {
+    pub(crate) fn disc(&self) -> Option<usize> {
         self.order.get(self.next).copied()
     }
 
     /// True while a disc is in the gripper.
-    pub fn carrying(&self) -> bool {
+    pub(crate) fn carrying(&self) -> bool {
         matches!(self.step, Step::Lift | Step::Transport)
     }
 
@@ -306,12 +306,12 @@ impl ComanipOperator {
     }
 
     /// Movements re-planned after a collision.
-    pub fn replans(&self) -> u32 {
+    pub(crate) fn replans(&self) -> u32 {
         self.replans
     }
 
     /// The per-operator speed factor.
-    pub fn speed(&self) -> f64 {
+    pub(crate) fn speed(&self) -> f64 {
         self.speed
     }
 
@@ -373,7 +373,13 @@ impl ComanipOperator {
     /// [`ComanipParams::backoff`] and at least that much above the box's walls, and re-plan the rest of the movement — over the via points
     /// still ahead (nominal, half the bias and scatter), to above the end point, then down to
     /// it with half of its lateral error corrected (module doc).
-    pub fn collided(&mut self, t: f64, x: Vector3<f64>, box_index: usize, rng: &mut impl Rng) {
+    pub(crate) fn collided(
+        &mut self,
+        t: f64,
+        x: Vector3<f64>,
+        box_index: usize,
+        rng: &mut impl Rng,
+    ) {
         if !matches!(self.step, Step::Transport | Step::Return) || t < self.refractory_until {
             return;
         }

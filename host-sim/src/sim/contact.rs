@@ -26,23 +26,23 @@ use shared::Pose;
 use crate::scenario::cubesat::{self, Connector};
 
 /// Normal stiffness of board and connector faces (N/m).
-pub const K_FACE: f64 = 3.0e4;
+pub(crate) const K_FACE: f64 = 3.0e4;
 /// Normal damping of the faces (N·s/m).
-pub const D_FACE: f64 = 200.0;
+pub(crate) const D_FACE: f64 = 200.0;
 /// Coulomb friction coefficient, aluminium on FR-4/plastic.
-pub const MU: f64 = 0.3;
+pub(crate) const MU: f64 = 0.3;
 /// Slip velocity below which friction is regularised (m/s).
-pub const V_SLIP: f64 = 2e-3;
+pub(crate) const V_SLIP: f64 = 2e-3;
 /// Lateral stiffness of the housing walls beyond the clearance (N/m).
-pub const K_WALL: f64 = 1.0e5;
+pub(crate) const K_WALL: f64 = 1.0e5;
 /// Damping of the housing walls (N·s/m).
-pub const D_WALL: f64 = 300.0;
+pub(crate) const D_WALL: f64 = 300.0;
 /// Angular stiffness of the housing beyond the angular clearance (N·m/rad).
-pub const K_WALL_ROT: f64 = 60.0;
+pub(crate) const K_WALL_ROT: f64 = 60.0;
 /// Angular damping inside the housing (N·m·s/rad).
-pub const D_WALL_ROT: f64 = 0.5;
+pub(crate) const D_WALL_ROT: f64 = 0.5;
 /// Friction of the connector contacts during mating (N), opposing the insertion motion.
-pub const INSERTION_FRICTION: f64 = 3.0;
+pub(crate) const INSERTION_FRICTION: f64 = 3.0;
 /// Half size of the subsystem's connector face (m): the same part as on the board.
 const HALF: [f64; 2] = [
     cubesat::CONNECTOR_SIZE[0] / 2.0,
@@ -50,11 +50,11 @@ const HALF: [f64; 2] = [
 ];
 /// Depth at which a TCP counts as fully mated (m below contact), leaving room for the stop's
 /// spring deflection.
-pub const FULL_DEPTH: f64 = cubesat::MATING_DEPTH - 0.2e-3;
+pub(crate) const FULL_DEPTH: f64 = cubesat::MATING_DEPTH - 0.2e-3;
 
 /// Pose error of a TCP with respect to a connector's contact pose.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct Alignment {
+pub(crate) struct Alignment {
     /// Lateral offset in the connector's frame, x along its long side (m).
     pub lateral: [f64; 2],
     /// Lateral distance (m).
@@ -69,7 +69,7 @@ pub struct Alignment {
 
 impl Alignment {
     /// The TCP `x` relative to connector `c`.
-    pub fn of(x: &Pose<f64>, c: &Connector) -> Self {
+    pub(crate) fn of(x: &Pose<f64>, c: &Connector) -> Self {
         let contact = c.contact();
         let rc = contact.orientation.to_rotation_matrix();
         let d = rc.inverse() * (x.position - contact.position);
@@ -88,7 +88,7 @@ impl Alignment {
     }
 
     /// Within seed 000's insertion tolerance (lateral, yaw, tilt; height not checked).
-    pub fn within_tolerance(&self) -> bool {
+    pub(crate) fn within_tolerance(&self) -> bool {
         self.lateral_norm <= cubesat::TOL_POSITION
             && self.yaw.abs() <= cubesat::TOL_YAW
             && self.tilt <= cubesat::TOL_TILT
@@ -96,7 +96,7 @@ impl Alignment {
 
     /// The footprints of the TCP's connector and this connector overlap (rectangles, the
     /// TCP's turned by the relative yaw).
-    pub fn overlaps(&self) -> bool {
+    pub(crate) fn overlaps(&self) -> bool {
         let (s, c) = (self.yaw.sin().abs(), self.yaw.cos().abs());
         let hx = HALF[0] * c + HALF[1] * s;
         let hy = HALF[0] * s + HALF[1] * c;
@@ -104,7 +104,7 @@ impl Alignment {
     }
 
     /// The angle error reported for an insertion: the larger of yaw and tilt (rad).
-    pub fn angle_error(&self) -> f64 {
+    pub(crate) fn angle_error(&self) -> f64 {
         self.yaw.abs().max(self.tilt)
     }
 }
@@ -146,7 +146,7 @@ impl JamReason {
 /// it only by the walls' elastic deflection (tens of µm under the operator's lateral push);
 /// it is reported as measured.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct InsertionOutcome {
+pub(crate) struct InsertionOutcome {
     /// Connector letter.
     pub connector: char,
     /// Alignment when the TCP entered the connector.
@@ -237,7 +237,7 @@ impl Backplane {
     }
 
     /// The completed insertion, if the TCP is at the bottom of a connector.
-    pub fn insertion(&self, x: &Pose<f64>) -> Option<InsertionOutcome> {
+    pub(crate) fn insertion(&self, x: &Pose<f64>) -> Option<InsertionOutcome> {
         let c = &self.connectors[self.mating?];
         let entry = self.entry?;
         let a = Alignment::of(x, c);
@@ -251,7 +251,7 @@ impl Backplane {
 
     /// The contact wrench `[f; m about the TCP]` (world axes) on the TCP at pose `x` moving
     /// with twist `v = [linear; angular]`, and the state update.
-    pub fn wrench(&mut self, x: &Pose<f64>, v: &Vector6<f64>) -> Vector6<f64> {
+    pub(crate) fn wrench(&mut self, x: &Pose<f64>, v: &Vector6<f64>) -> Vector6<f64> {
         let lin = Vector3::new(v[0], v[1], v[2]);
         let ang = Vector3::new(v[3], v[4], v[5]);
         let mut f = Vector3::zeros();

@@ -34,23 +34,23 @@ use shared::kinematics::inertia::{LinkInertia, lwr4_links};
 use shared::kinematics::{ArmModel, JOINTS, JointVector};
 
 /// A 7×7 joint-space matrix.
-pub type JointMatrix = SMatrix<f64, JOINTS, JOINTS>;
+pub(crate) type JointMatrix = SMatrix<f64, JOINTS, JOINTS>;
 
 /// Standard gravity (m/s²), world −z.
-pub const GRAVITY: f64 = 9.81;
+pub(crate) const GRAVITY: f64 = 9.81;
 
 /// Apparent rotor inertia per joint (kg·m²): an estimate (see the module docs).
-pub const DEFAULT_ARMATURE: [f64; JOINTS] = [0.05, 0.05, 0.02, 0.02, 0.01, 0.005, 0.005];
+pub(crate) const DEFAULT_ARMATURE: [f64; JOINTS] = [0.05, 0.05, 0.02, 0.02, 0.01, 0.005, 0.005];
 /// Viscous friction per joint (N·m·s/rad): an estimate of a friction-compensated drive.
-pub const DEFAULT_VISCOUS: [f64; JOINTS] = [0.5, 0.5, 0.3, 0.3, 0.2, 0.1, 0.1];
+pub(crate) const DEFAULT_VISCOUS: [f64; JOINTS] = [0.5, 0.5, 0.3, 0.3, 0.2, 0.1, 0.1];
 /// Coulomb friction per joint (N·m): an estimate of a friction-compensated drive.
-pub const DEFAULT_COULOMB: [f64; JOINTS] = [0.3, 0.3, 0.2, 0.2, 0.1, 0.05, 0.05];
+pub(crate) const DEFAULT_COULOMB: [f64; JOINTS] = [0.3, 0.3, 0.2, 0.2, 0.1, 0.05, 0.05];
 /// Velocity scale of the smoothed Coulomb term (rad/s).
-pub const COULOMB_VELOCITY: f64 = 0.01;
+pub(crate) const COULOMB_VELOCITY: f64 = 0.01;
 
 /// A rigid body fixed to the flange (DH frame 7).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Payload {
+pub(crate) struct Payload {
     /// Mass (kg).
     pub mass: f64,
     /// Centre of mass in the flange frame (m).
@@ -87,7 +87,7 @@ impl Friction {
     }
 
     /// `τ_f(q̇)`.
-    pub fn torque(&self, dq: &JointVector<f64>) -> JointVector<f64> {
+    pub(crate) fn torque(&self, dq: &JointVector<f64>) -> JointVector<f64> {
         JointVector::from_fn(|i, _| {
             self.viscous[i] * dq[i] + self.coulomb[i] * (dq[i] / COULOMB_VELOCITY).tanh()
         })
@@ -101,7 +101,7 @@ fn parallel_axis(inertia: &Matrix3<f64>, mass: f64, d: &Vector3<f64>) -> Matrix3
 
 /// Link 7 with a payload rigidly attached: one body with the combined mass, centre of mass and
 /// inertia.
-pub fn combine(link: &LinkInertia<f64>, p: &Payload) -> LinkInertia<f64> {
+pub(crate) fn combine(link: &LinkInertia<f64>, p: &Payload) -> LinkInertia<f64> {
     let m = link.mass + p.mass;
     let c = (link.com * link.mass + p.com * p.mass) / m;
     let inertia = parallel_axis(&link.inertia, link.mass, &(link.com - c))
@@ -140,7 +140,7 @@ impl ArmDynamics {
     /// armature and friction, and ideal gravity compensation. `model` gives the kinematics
     /// (base and tool placement do not change the dynamics except through the base rotation,
     /// which turns gravity).
-    pub fn lwr4(model: ArmModel<f64>, payload: Option<Payload>) -> Self {
+    pub(crate) fn lwr4(model: ArmModel<f64>, payload: Option<Payload>) -> Self {
         let mut links = lwr4_links::<f64>();
         if let Some(p) = payload {
             links[JOINTS - 1] = combine(&links[JOINTS - 1], &p);
@@ -155,7 +155,7 @@ impl ArmDynamics {
     }
 
     /// The kinematic model.
-    pub fn model(&self) -> &ArmModel<f64> {
+    pub(crate) fn model(&self) -> &ArmModel<f64> {
         &self.model
     }
 
@@ -167,7 +167,7 @@ impl ArmDynamics {
     /// Inverse dynamics by the recursive Newton–Euler algorithm, in world coordinates:
     /// the joint torques that produce `ddq` at `(q, dq)` under the gravity vector `g`
     /// (world frame, e.g. `[0, 0, −9.81]`), without armature and friction.
-    pub fn rnea(
+    pub(crate) fn rnea(
         &self,
         q: &JointVector<f64>,
         dq: &JointVector<f64>,
@@ -227,23 +227,23 @@ impl ArmDynamics {
     }
 
     /// The world gravity vector in the arm's own base-independent world frame.
-    pub fn gravity_vector() -> Vector3<f64> {
+    pub(crate) fn gravity_vector() -> Vector3<f64> {
         Vector3::new(0.0, 0.0, -GRAVITY)
     }
 
     /// Gravity torques `g(q)` (what the drives compensate).
-    pub fn gravity(&self, q: &JointVector<f64>) -> JointVector<f64> {
+    pub(crate) fn gravity(&self, q: &JointVector<f64>) -> JointVector<f64> {
         let z = JointVector::zeros();
         self.rnea(q, &z, &z, &Self::gravity_vector())
     }
 
     /// Coriolis and centrifugal torques `c(q, q̇)`.
-    pub fn coriolis(&self, q: &JointVector<f64>, dq: &JointVector<f64>) -> JointVector<f64> {
+    pub(crate) fn coriolis(&self, q: &JointVector<f64>, dq: &JointVector<f64>) -> JointVector<f64> {
         self.rnea(q, dq, &JointVector::zeros(), &Vector3::zeros())
     }
 
     /// The rigid-body mass matrix `M(q)` (without armature), column `j` = RNEA(q, 0, eⱼ, 0).
-    pub fn mass_matrix(&self, q: &JointVector<f64>) -> JointMatrix {
+    pub(crate) fn mass_matrix(&self, q: &JointVector<f64>) -> JointMatrix {
         let z = JointVector::zeros();
         let mut m = JointMatrix::zeros();
         for j in 0..JOINTS {
@@ -297,7 +297,7 @@ impl ArmDynamics {
     }
 
     /// `M(q) + B`.
-    pub fn inertia_with_armature(&self, q: &JointVector<f64>) -> JointMatrix {
+    pub(crate) fn inertia_with_armature(&self, q: &JointVector<f64>) -> JointMatrix {
         let mut m = self.mass_matrix(q);
         for i in 0..JOINTS {
             m[(i, i)] += self.armature[i];
@@ -307,7 +307,7 @@ impl ArmDynamics {
 
     /// Forward dynamics: `q̈` for the applied joint torque `tau` (already saturated) and the
     /// external torque `tau_ext`, with friction and the residual gravity.
-    pub fn acceleration(
+    pub(crate) fn acceleration(
         &self,
         s: &JointStateF64,
         tau: &JointVector<f64>,

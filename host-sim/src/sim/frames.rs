@@ -49,7 +49,7 @@ pub(crate) fn inverse(a: &Pose<f64>) -> Pose<f64> {
 
 impl FirmwareFrames {
     /// The simulator's own tools (connector face, handle): no conversion of poses needed.
-    pub fn sim_tools() -> Self {
+    pub(crate) fn sim_tools() -> Self {
         Self {
             remote_tool: remote_tool(),
             input_tool: input_tool(),
@@ -69,7 +69,7 @@ impl FirmwareFrames {
     /// A tangent covariance at the TCP pose `x_tcp` moved to the firmware's end effector: a
     /// rotation `δθ` (world) moves the end-effector point by `δθ × r`, `r = R_tcp d`, so
     /// `Σ' = A Σ Aᵀ` with `A = [[I, −[r]×], [0, I]]`.
-    pub fn cov_to_fw(&self, x_tcp: &Pose<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
+    pub(crate) fn cov_to_fw(&self, x_tcp: &Pose<f64>, cov: &Matrix6<f64>) -> Matrix6<f64> {
         let r = x_tcp.orientation * self.offset().position;
         let mut a = Matrix6::identity();
         a.fixed_view_mut::<3, 3>(0, 3)

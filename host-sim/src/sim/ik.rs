@@ -12,7 +12,7 @@ use shared::kinematics::{ArmModel, JOINTS, JointVector};
 
 /// Why IK failed.
 #[derive(Debug, Clone, Copy, PartialEq, thiserror::Error)]
-pub enum IkError {
+pub(crate) enum IkError {
     /// No convergence within the iteration budget (target out of reach or at a limit).
     #[error(
         "IK did not converge: position error {position_m:.2e} m, rotation error {rotation_rad:.2e} rad"
@@ -27,7 +27,7 @@ pub enum IkError {
 
 /// IK settings.
 #[derive(Debug, Clone, Copy)]
-pub struct IkOptions {
+pub(crate) struct IkOptions {
     /// Damping λ (m).
     pub damping: f64,
     /// Null-space gain towards the rest posture.
@@ -57,13 +57,13 @@ impl Default for IkOptions {
 
 /// A rest posture for the LWR4 reaching down in front of its base: shoulder forward, elbow
 /// bent, wrist pointing down.
-pub const REST: [f64; JOINTS] = [0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0];
+pub(crate) const REST: [f64; JOINTS] = [0.0, 0.6, 0.0, -1.4, 0.0, 1.1, 0.0];
 
 /// Solves `fk(q) = target` from the seed `q0`; returns the joint positions (inside the limits).
 ///
 /// # Errors
 /// [`IkError::NoConvergence`] when the error stays above tolerance.
-pub fn solve(
+pub(crate) fn solve(
     arm: &ArmModel<f64>,
     target: &Pose<f64>,
     q0: &[f64; JOINTS],

@@ -21,7 +21,7 @@ pub(crate) struct Link {
 
 impl Link {
     /// Joins `spec`.
-    pub(crate) fn open(spec: &BusSpec) -> anyhow::Result<Self> {
+    pub fn open(spec: &BusSpec) -> anyhow::Result<Self> {
         Ok(Self {
             peer: Peer::new(spec.open()?),
             clock_us: Arc::new(AtomicU64::new(0)),
@@ -70,7 +70,7 @@ impl Link {
     }
 
     /// The counters the reports take their figures from.
-    pub(crate) fn counters(&self) -> LinkCounters {
+    pub fn counters(&self) -> LinkCounters {
         LinkCounters {
             tx: self.peer.tx(),
             rx: self.peer.rx(),

@@ -10,7 +10,7 @@ use super::sources::{Expert, TrajectorySource, VisionSource};
 use crate::perception::{PerceptionConfig, Pipeline};
 
 /// The perception pipeline as a vision source (seed 000 §IV-A).
-pub struct PerceptionVision(pub Pipeline);
+pub(crate) struct PerceptionVision(pub Pipeline);
 
 impl PerceptionVision {
     /// The default camera, detector and tracker, with the prior that the backplane lies level
@@ -23,7 +23,7 @@ impl PerceptionVision {
 
     /// As [`PerceptionVision::new`], with the camera at `rate_hz` frames per second (the
     /// runner asks for experts at the same cadence).
-    pub fn with_rate(rate_hz: f64) -> Self {
+    pub(crate) fn with_rate(rate_hz: f64) -> Self {
         let mut cfg = PerceptionConfig {
             rate_hz,
             ..PerceptionConfig::default()
@@ -58,10 +58,10 @@ impl VisionSource for PerceptionVision {
 /// Seed of the demonstration set the trajectory fixture is learned from. The demonstrations
 /// are one fixed dataset recorded before the trials (as the paper's 100 trajectories from an
 /// earlier study), not redrawn per trial.
-pub const DEMO_SEED: u64 = 2024;
+pub(crate) const DEMO_SEED: u64 = 2024;
 
 /// The learned trajectory table (seed 000 §V-A), computed once and reused for every trial.
-pub struct LearnedTrajectory {
+pub(crate) struct LearnedTrajectory {
     samples: usize,
     cache: Option<Vec<TrajectorySample>>,
 }

@@ -15,7 +15,7 @@ use crate::scenario::cubesat;
 
 /// How the firmware is reached.
 #[derive(Debug, Clone, PartialEq, Eq)]
-pub enum FirmwareLaunch {
+pub(crate) enum FirmwareLaunch {
     /// Start this binary, one process per trial.
     Spawn(PathBuf),
     /// One is already running on the bus.
@@ -23,11 +23,11 @@ pub enum FirmwareLaunch {
 }
 
 /// Who drives time (the firmware's `--mode`).
-pub use shared_host::harness::LoopMode as Mode;
+pub(crate) use shared_host::harness::LoopMode as Mode;
 
 /// The conditions of seed 000 Table I.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Fixtures {
+pub(crate) enum Fixtures {
     /// No fixture.
     None,
     /// Probabilistic visual servoing.
@@ -55,7 +55,7 @@ impl Fixtures {
 }
 
 /// Everything a run needs.
-pub struct RunOptions {
+pub(crate) struct RunOptions {
     /// Firmware process.
     pub firmware: FirmwareLaunch,
     /// Bus.
@@ -147,7 +147,7 @@ impl Default for RunOptions {
 ///
 /// # Errors
 /// The executable's path cannot be read, or building the firmware failed.
-pub fn default_firmware_path() -> anyhow::Result<PathBuf> {
+pub(crate) fn default_firmware_path() -> anyhow::Result<PathBuf> {
     Ok(shared_host::harness::workspace_binary(
         "firmware-linux",
         "vf-firmware",

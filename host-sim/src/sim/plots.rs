@@ -20,7 +20,7 @@ use crate::scenario::cubesat;
 
 /// One recorded sample of a trial.
 #[derive(Debug, Clone, Copy)]
-pub struct Sample {
+pub(crate) struct Sample {
     /// Time (s).
     pub t: f64,
     /// Remote TCP position (m).
@@ -39,7 +39,7 @@ pub struct Sample {
 ///
 /// # Errors
 /// File errors.
-pub fn csv(file: &Path, samples: &[Sample]) -> anyhow::Result<()> {
+pub(crate) fn csv(file: &Path, samples: &[Sample]) -> anyhow::Result<()> {
     let mut w = csv::Writer::from_path(file).context("samples.csv")?;
     w.write_record([
         "t_s",
@@ -123,7 +123,7 @@ fn legend_line<S: Into<ShapeStyle> + Copy>(
 }
 
 /// End-effector path in the xy-plane over the backplane, connectors drawn (mm).
-pub fn path(file: &Path, samples: &[Sample], target: char) -> anyhow::Result<()> {
+pub(crate) fn path(file: &Path, samples: &[Sample], target: char) -> anyhow::Result<()> {
     let root = SVGBackend::new(file, (800, 700)).into_drawing_area();
     let [cx, cy, _] = cubesat::BOARD_CENTRE;
     let mm = |v: f64| v * 1e3;
@@ -196,7 +196,7 @@ pub fn path(file: &Path, samples: &[Sample], target: char) -> anyhow::Result<()>
 }
 
 /// Fixture force `|f_VF|` and contact normal force over time.
-pub fn force(file: &Path, samples: &[Sample]) -> anyhow::Result<()> {
+pub(crate) fn force(file: &Path, samples: &[Sample]) -> anyhow::Result<()> {
     let root = SVGBackend::new(file, (900, 500)).into_drawing_area();
     let t1 = samples.last().map_or(1.0, |s| s.t.max(1e-3));
     let fmax = samples
@@ -230,7 +230,7 @@ pub fn force(file: &Path, samples: &[Sample]) -> anyhow::Result<()> {
 /// The raw gate `h_m` of eq. (8) at TCP position `(x, y)` for expert `e`: the end effector at
 /// the expert's height and orientation ("distances in all other DoFs equal to 0", Fig. 5), the
 /// dead zone of eq. (17) applied to the x/y entries of `log_xee(μ_m)`.
-pub fn gate(cfg: &Config, e: &Expert, x: f64, y: f64) -> f64 {
+pub(crate) fn gate(cfg: &Config, e: &Expert, x: f64, y: f64) -> f64 {
     let mut dx = e.mean.position.x - x;
     let mut dy = e.mean.position.y - y;
     let l_tot = (dx * dx + dy * dy).sqrt();
@@ -267,17 +267,17 @@ fn colormap(v: f64) -> Rgb<u8> {
 /// Layout of the gating heat map (px): `CELLS`² cells of `CELL` px, margins for the axes, the
 /// colour bar right of the map.
 mod layout {
-    pub const CELLS: u32 = 120;
-    pub const CELL: u32 = 5;
-    pub const MAP: u32 = CELLS * CELL;
-    pub const LEFT: u32 = 100;
-    pub const TOP: u32 = 80;
-    pub const BAR_X: u32 = LEFT + MAP + 40;
-    pub const BAR_W: u32 = 24;
-    pub const WIDTH: u32 = BAR_X + BAR_W + 90;
-    pub const HEIGHT: u32 = TOP + MAP + 70;
+    pub(crate) const CELLS: u32 = 120;
+    pub(crate) const CELL: u32 = 5;
+    pub(crate) const MAP: u32 = CELLS * CELL;
+    pub(crate) const LEFT: u32 = 100;
+    pub(crate) const TOP: u32 = 80;
+    pub(crate) const BAR_X: u32 = LEFT + MAP + 40;
+    pub(crate) const BAR_W: u32 = 24;
+    pub(crate) const WIDTH: u32 = BAR_X + BAR_W + 90;
+    pub(crate) const HEIGHT: u32 = TOP + MAP + 70;
     /// Scale of the 8×8 font: 16 px glyphs.
-    pub const FONT: u32 = 2;
+    pub(crate) const FONT: u32 = 2;
 }
 
 const INK: Rgb<u8> = Rgb([0, 0, 0]);
@@ -338,7 +338,7 @@ fn tick(img: &mut RgbImage, (a, b): ((f32, f32), (f32, f32)), label: &str, at: (
 ///
 /// # Errors
 /// File or encoding errors.
-pub fn gating(file: &Path, cfg: &Config, experts: &[Expert]) -> anyhow::Result<()> {
+pub(crate) fn gating(file: &Path, cfg: &Config, experts: &[Expert]) -> anyhow::Result<()> {
     use layout::*;
     let [cx, cy, _] = cubesat::BOARD_CENTRE;
     let half = 0.07;
@@ -471,7 +471,7 @@ pub fn gating(file: &Path, cfg: &Config, experts: &[Expert]) -> anyhow::Result<(
 ///
 /// # Errors
 /// Drawing or file errors, or rows whose width differs from `names`.
-pub fn guide_weights(
+pub(crate) fn guide_weights(
     file: &Path,
     t: &[f64],
     weights: &[Vec<f64>],
@@ -512,7 +512,7 @@ pub fn guide_weights(
 ///
 /// # Errors
 /// Drawing or file errors.
-pub fn write_all(
+pub(crate) fn write_all(
     dir: &Path,
     samples: &[Sample],
     target: char,

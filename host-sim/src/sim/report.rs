@@ -57,7 +57,7 @@ pub struct LinkFigures {
 
 /// A jam seen during a trial.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct JamRecord {
+pub(crate) struct JamRecord {
     /// Time the jam began (s).
     pub t: f64,
     /// Connector letter.
@@ -68,7 +68,7 @@ pub struct JamRecord {
 
 /// The report of one trial.
 #[derive(Debug, Clone, Serialize)]
-pub struct TrialReport {
+pub(crate) struct TrialReport {
     /// Scenario name.
     pub scenario: String,
     /// Seed.
@@ -135,7 +135,7 @@ pub struct TrialReport {
 
 /// Which fixtures the uploaded configuration enabled.
 #[derive(Debug, Clone, Copy, Serialize)]
-pub struct FixturesEnabled {
+pub(crate) struct FixturesEnabled {
     /// Visual servoing.
     pub vision: bool,
     /// Trajectory.
@@ -144,7 +144,7 @@ pub struct FixturesEnabled {
 
 /// The whole run: every trial, and the aggregates when there is more than one.
 #[derive(Debug, Clone, Serialize)]
-pub struct RunReport {
+pub(crate) struct RunReport {
     /// The first trial's fields (for a single trial, the whole story).
     #[serde(flatten)]
     pub first: TrialReport,
@@ -198,7 +198,7 @@ impl RunReport {
     }
 
     /// A few human-readable lines.
-    pub fn summary(&self) -> String {
+    pub(crate) fn summary(&self) -> String {
         let f = &self.first;
         let mut s = format!(
             "scenario {} | fixtures {} | bus {} | mode {} | target {}\n",

@@ -21,7 +21,7 @@ use super::sources::{FileTrajectory, FileVision};
 ///
 /// # Errors
 /// Setup failures: output directory, bus, firmware binary, rejected uploads.
-pub fn run(opts: &mut RunOptions) -> anyhow::Result<RunReport> {
+pub(crate) fn run(opts: &mut RunOptions) -> anyhow::Result<RunReport> {
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
     signal_hook::flag::register(signal_hook::consts::SIGINT, opts.stop.clone())?;

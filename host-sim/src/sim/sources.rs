@@ -29,10 +29,10 @@ use shared::wire::table::{TrajectorySample, TrajectoryTable, decode_table};
 
 /// One vision expert: the perception pipeline's type (one definition for the pipeline, the
 /// file replay and the runner).
-pub use crate::perception::Expert;
+pub(crate) use crate::perception::Expert;
 
 /// A camera + detector: called once per camera frame with the remote TCP pose.
-pub trait VisionSource {
+pub(crate) trait VisionSource {
     /// A short name for the report.
     fn name(&self) -> String;
     /// The experts detected in the camera frame at time `t_s` with the TCP at `x_ee`.
@@ -48,7 +48,7 @@ pub trait VisionSource {
 }
 
 /// A provider of the trajectory fixture's table (GMR samples).
-pub trait TrajectorySource {
+pub(crate) trait TrajectorySource {
     /// A short name for the report.
     fn name(&self) -> String;
     /// The table for trial `seed`.
@@ -93,7 +93,7 @@ struct DetectionsJson {
 ///
 /// Each call returns the experts of the latest frame with `t_s ≤ t` (none before the first).
 #[derive(Debug, Clone)]
-pub struct FileVision {
+pub(crate) struct FileVision {
     path: PathBuf,
     frames: Vec<(f64, Vec<Expert>)>,
 }
@@ -163,7 +163,7 @@ impl VisionSource for FileVision {
 /// [`shared::wire::table::encode_table`] (what is uploaded), `*.json` an array of
 /// [`TrajectorySample`]s. The same table is used for every seed.
 #[derive(Debug, Clone)]
-pub struct FileTrajectory {
+pub(crate) struct FileTrajectory {
     path: PathBuf,
 }
 

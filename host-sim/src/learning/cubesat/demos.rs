@@ -292,7 +292,7 @@ pub fn generate(cfg: &DemoConfig) -> Result<Vec<Demo>> {
 ///
 /// # Errors
 /// As [`generate`], and [`LearnError::Io`].
-pub fn write_dir(cfg: &DemoConfig, dir: &Path) -> Result<Vec<Demo>> {
+pub(crate) fn write_dir(cfg: &DemoConfig, dir: &Path) -> Result<Vec<Demo>> {
     std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
     let demos = generate(cfg)?;
     for d in &demos {

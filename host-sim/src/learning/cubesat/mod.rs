@@ -21,7 +21,7 @@ use crate::learning::manifold::TimePose;
 use demos::{DemoConfig, generate};
 
 /// Demonstrations of the fast path (the paper's dataset size).
-pub const DEMOS: usize = 100;
+pub(crate) const DEMOS: usize = 100;
 /// Sampling rate of the fast path's demonstrations, Hz: 20 Hz gives 150–300 samples per
 /// demonstration (about 20,000 training poses), plenty for K = 10 and ~0.3 s in release.
 pub const FAST_RATE_HZ: f64 = 20.0;

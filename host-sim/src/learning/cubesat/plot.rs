@@ -20,7 +20,7 @@ use crate::learning::em::Gmm;
 use crate::learning::manifold::TimePose;
 
 /// A 2σ ellipse of the 2×2 covariance `c` centred at `(cx, cy)`, as a polygon.
-pub fn ellipse(cx: f64, cy: f64, c: &Matrix2<f64>, sigmas: f64) -> Vec<(f64, f64)> {
+pub(crate) fn ellipse(cx: f64, cy: f64, c: &Matrix2<f64>, sigmas: f64) -> Vec<(f64, f64)> {
     let e = SymmetricEigen::new(*c);
     let (a, b) = (
         e.eigenvalues[0].max(0.0).sqrt() * sigmas,
@@ -148,7 +148,7 @@ fn draw(area: &DrawingArea<SVGBackend<'_>, plotters::coord::Shift>, p: &Panel) -
 ///
 /// # Errors
 /// Drawing or file errors.
-pub fn fig4(
+pub(crate) fn fig4(
     out: &Path,
     demos: &[Demo],
     aligned: &Aligned,

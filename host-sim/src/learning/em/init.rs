@@ -43,7 +43,12 @@ pub(super) fn nearest<M: Manifold>(m: &M, points: &[f64], centres: &[Vec<f64>]) 
 /// The (unweighted) Fréchet mean of the points `idx` (seed 000 eq. 5), started at `init`.
 /// One step is exact on a flat manifold; otherwise it iterates until the step is below
 /// 1e-12 (at most 100 steps).
-pub fn frechet_mean<M: Manifold>(m: &M, points: &[f64], idx: &[usize], init: &[f64]) -> Vec<f64> {
+pub(crate) fn frechet_mean<M: Manifold>(
+    m: &M,
+    points: &[f64],
+    idx: &[usize],
+    init: &[f64],
+) -> Vec<f64> {
     let amb = m.ambient_dim();
     let d = m.dim();
     let mut mu = init.to_vec();
@@ -74,7 +79,12 @@ pub fn frechet_mean<M: Manifold>(m: &M, points: &[f64], idx: &[usize], init: &[f
 ///
 /// # Errors
 /// [`LearnError::TooFewSamples`] for fewer points than clusters.
-pub fn kmeans<M: Manifold>(m: &M, points: &[f64], k: usize, seed: u64) -> Result<Vec<usize>> {
+pub(crate) fn kmeans<M: Manifold>(
+    m: &M,
+    points: &[f64],
+    k: usize,
+    seed: u64,
+) -> Result<Vec<usize>> {
     let amb = m.ambient_dim();
     check_ragged(points, amb)?;
     let n = points.len() / amb;
@@ -169,7 +179,7 @@ pub(super) fn time_bins(points: &[f64], amb: usize, c: usize, k: usize) -> Resul
 ///
 /// # Errors
 /// [`LearnError::EmptyComponent`], [`LearnError::Degenerate`].
-pub fn from_labels<M: Manifold>(
+pub(crate) fn from_labels<M: Manifold>(
     m: &M,
     points: &[f64],
     labels: &[usize],

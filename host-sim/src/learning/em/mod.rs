@@ -73,14 +73,14 @@ use nalgebra::{DMatrix, DVector};
 use super::error::{LearnError, Result};
 use super::manifold::Manifold;
 pub(crate) use estep::log_normal;
-pub use init::{frechet_mean, from_labels, kmeans};
+pub(crate) use init::{from_labels, kmeans};
 use init::{nearest, time_bins};
 
 /// Samples per parallel work unit. Fixed, so that sums are reduced in the same order
 /// whatever the thread count.
-pub const CHUNK: usize = 2048;
+pub(crate) const CHUNK: usize = 2048;
 /// Components more than this many nats below a sample's best are skipped (see module doc).
-pub const PRUNE_NATS: f64 = 40.0;
+pub(crate) const PRUNE_NATS: f64 = 40.0;
 /// Default `reg_covar` for R^n: scikit-learn's default.
 pub const DEFAULT_REG_EUCLIDEAN: f64 = 1e-6;
 /// Default `reg_covar` for R¹×R³×S³: `1e-8` (0.1 mm, 0.1 mrad, 10⁻⁴ of the normalised time
@@ -267,7 +267,7 @@ impl<M: Manifold> Gmm<M> {
     ///
     /// # Errors
     /// [`LearnError::Degenerate`] when a new covariance is not SPD.
-    pub fn m_step(&self, e: &EStep, reg_covar: f64) -> Result<Self> {
+    pub(crate) fn m_step(&self, e: &EStep, reg_covar: f64) -> Result<Self> {
         let d = self.manifold.dim();
         let n = e.samples as f64;
         let mut out = self.clone();
@@ -432,7 +432,7 @@ pub fn fit<M: Manifold>(
 ///
 /// # Errors
 /// Those of [`Gmm::e_step`] and of `m_step`.
-pub fn iterate<M: Manifold>(
+pub(crate) fn iterate<M: Manifold>(
     start: Gmm<M>,
     points: &[f64],
     tol: f64,

@@ -23,7 +23,7 @@ use crate::learning::error::{LearnError, Result};
 use crate::learning::manifold::Euclidean;
 
 /// Threshold `c` of eq. 37 that the paper uses (eq. 38: "very plausible").
-pub const DEFAULT_THRESHOLD: f64 = 1.0 / 3.0;
+pub(crate) const DEFAULT_THRESHOLD: f64 = 1.0 / 3.0;
 /// Lower bound of "plausible", eq. 39–40.
 pub const PLAUSIBLE: f64 = 1.0 / 10.0;
 
@@ -41,7 +41,7 @@ pub enum Plausibility {
 
 impl Plausibility {
     /// The category of `relative` (eq. 38–40).
-    pub fn of(relative: f64) -> Self {
+    pub(crate) fn of(relative: f64) -> Self {
         if relative > DEFAULT_THRESHOLD {
             Self::VeryPlausible
         } else if relative > PLAUSIBLE {

@@ -59,7 +59,7 @@ fn gauss(rng: &mut ChaCha8Rng, sd: f64) -> Vector3<f64> {
 }
 
 /// The minimum-jerk time law `10τ³ − 15τ⁴ + 6τ⁵` (Flash & Hogan 1985), `τ` clamped to [0, 1].
-pub fn min_jerk(tau: f64) -> f64 {
+pub(crate) fn min_jerk(tau: f64) -> f64 {
     let t = tau.clamp(0.0, 1.0);
     t * t * t * (10.0 - 15.0 * t + 6.0 * t * t)
 }
@@ -137,7 +137,7 @@ pub fn demonstration(
 ///
 /// # Errors
 /// [`LearnError::Io`].
-pub fn write_path_demo(path: &std::path::Path, demo: &PathDemo) -> Result<()> {
+pub(crate) fn write_path_demo(path: &std::path::Path, demo: &PathDemo) -> Result<()> {
     let mut values = Vec::with_capacity(demo.positions.len() * 4);
     for (i, p) in demo.positions.iter().enumerate() {
         let t = demo.times.as_ref().map_or(i as f64, |t| t[i]);

@@ -39,11 +39,11 @@ use crate::learning::gmr;
 use crate::learning::manifold::Euclidean;
 
 /// Column of the phase `s` in a guide sample `[x, y, z, s]`.
-pub const PHASE: usize = 3;
+pub(crate) const PHASE: usize = 3;
 /// Width of a guide sample.
-pub const WIDTH: usize = 4;
+pub(crate) const WIDTH: usize = 4;
 /// Gaussians per guide (seed 001 §7: "a fixed number of 10 Gaussians per model").
-pub const DEFAULT_COMPONENTS: usize = 10;
+pub(crate) const DEFAULT_COMPONENTS: usize = 10;
 /// Covariance floor (module doc).
 pub const DEFAULT_REG: f64 = 1e-4;
 /// Stop threshold `C` of eq. 29 (seed 001 footnote 9).
@@ -81,7 +81,7 @@ pub const R4: Euclidean = Euclidean { dim: WIDTH };
 ///
 /// # Errors
 /// [`LearnError::DimensionMismatch`], [`LearnError::InvalidParameter`].
-pub fn check_points(points: &[f64]) -> Result<()> {
+pub(crate) fn check_points(points: &[f64]) -> Result<()> {
     if points.is_empty() || !points.len().is_multiple_of(WIDTH) {
         return Err(LearnError::DimensionMismatch {
             expected: WIDTH,

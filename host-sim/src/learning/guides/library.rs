@@ -39,9 +39,9 @@ use crate::learning::error::{LearnError, Result};
 use crate::learning::manifold::Euclidean;
 
 /// Format number written into every file (bumped on incompatible changes).
-pub const FORMAT: u32 = 1;
+pub(crate) const FORMAT: u32 = 1;
 /// File name of the index.
-pub const INDEX: &str = "index.json";
+pub(crate) const INDEX: &str = "index.json";
 /// Suffix of a guide file.
 pub const GUIDE_SUFFIX: &str = ".guide.json";
 
@@ -146,7 +146,7 @@ pub struct Library {
 }
 
 /// True for names made of ASCII letters, digits, `-` and `_`, 1–64 characters.
-pub fn valid_name(name: &str) -> bool {
+pub(crate) fn valid_name(name: &str) -> bool {
     (1..=64).contains(&name.len())
         && name
             .bytes()

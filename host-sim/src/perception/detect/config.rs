@@ -220,7 +220,7 @@ impl DetectorConfig {
     ///
     /// # Errors
     /// [`PerceptionError::InvalidConfig`].
-    pub fn validate(&self) -> Result<(), PerceptionError> {
+    pub(crate) fn validate(&self) -> Result<(), PerceptionError> {
         let pos = |x: f64| x.is_finite() && x > 0.0;
         let nonneg = |x: f64| x.is_finite() && x >= 0.0;
         let f = &self.cov_floor;

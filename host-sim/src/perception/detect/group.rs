@@ -10,7 +10,7 @@ use super::ThresholdRect;
 /// side is within `size_gate` (relative) of the reference's, and that has no rectangle of
 /// this threshold yet, or starts a new group. Groups with fewer than `min_samples`
 /// rectangles are dropped. Each group is sorted by threshold.
-pub fn group_by_xy(
+pub(crate) fn group_by_xy(
     rects: &[ThresholdRect],
     t_nom: f64,
     gate: f64,

@@ -44,8 +44,8 @@ pub use contour::{
     ThresholdRect, extract_all, extract_all_full, foreground_regions, hull_candidates,
     min_area_rects, rect_of_points,
 };
-pub use group::group_by_xy;
-pub use pose::{calibrate_covariance, convert_to_6d, floor_variances, resolve_polarity};
+pub(crate) use group::group_by_xy;
+pub(crate) use pose::{calibrate_covariance, convert_to_6d, floor_variances, resolve_polarity};
 pub use rect::{RotatedRect, wrap_half_turn};
 
 use super::PerceptionError;

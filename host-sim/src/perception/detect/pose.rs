@@ -38,7 +38,7 @@ fn patch_mean(img: &GrayImage, c: Vector2<f64>, half: f64) -> f64 {
 /// [`PolarityMode::Mark`](super::PolarityMode::Mark)): returns the angle pointing at the mark,
 /// in `(−π, π]`, or `None` when the two ends do not differ by `min_contrast`. `length_px` is the
 /// corrected length.
-pub fn resolve_polarity(
+pub(crate) fn resolve_polarity(
     img: &GrayImage,
     rect: &RotatedRect,
     length_px: f64,
@@ -80,7 +80,7 @@ pub fn resolve_polarity(
 /// # Errors
 /// [`PerceptionError::DegenerateRect`] for a non-finite or zero-size rectangle or a length
 /// that leaves no positive depth.
-pub fn convert_to_6d(
+pub(crate) fn convert_to_6d(
     rect: &RotatedRect,
     k: &Intrinsics,
     cam: &CameraPose,
@@ -146,7 +146,7 @@ pub fn convert_to_6d(
 /// rotation), scaled per axis by `D = diag(√c)` with the factors of `cfg.cov_inflation`
 /// (correlations are kept), plus the diagonal floor `F` of `cfg.cov_floor` for a connector
 /// at depth `z` that is `length_px` long in the image, turned back into world axes.
-pub fn calibrate_covariance(
+pub(crate) fn calibrate_covariance(
     raw: &Matrix6<f64>,
     cam: &CameraPose,
     k: &Intrinsics,
@@ -172,7 +172,7 @@ pub fn calibrate_covariance(
 
 /// The floor's variances in camera axes `[x, y, z, tilt x, tilt y, yaw]` for a connector at
 /// depth `z` (m), `length_px` long in the image, with focal length `f` (px).
-pub fn floor_variances(fl: &CovFloor, z: f64, length_px: f64, f: f64) -> [f64; 6] {
+pub(crate) fn floor_variances(fl: &CovFloor, z: f64, length_px: f64, f: f64) -> [f64; 6] {
     let l = length_px.max(1.0);
     let lat = (fl.lateral_px * z / f).powi(2);
     [

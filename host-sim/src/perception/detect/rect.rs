@@ -56,12 +56,12 @@ impl RotatedRect {
     }
 
     /// Unit vector of the long side.
-    pub fn dir(&self) -> Vector2<f64> {
+    pub(crate) fn dir(&self) -> Vector2<f64> {
         Vector2::new(self.angle.cos(), self.angle.sin())
     }
 
     /// The four corners (for drawing).
-    pub fn corners(&self) -> [Vector2<f64>; 4] {
+    pub(crate) fn corners(&self) -> [Vector2<f64>; 4] {
         let d = self.dir() * (self.size[0] / 2.0);
         let n = Vector2::new(-self.dir().y, self.dir().x) * (self.size[1] / 2.0);
         let c = Vector2::new(self.center[0], self.center[1]);

@@ -330,7 +330,7 @@ impl Operator {
     }
 
     /// Number of insertion attempts begun.
-    pub fn attempts(&self) -> u32 {
+    pub(crate) fn attempts(&self) -> u32 {
         self.attempt
     }
 

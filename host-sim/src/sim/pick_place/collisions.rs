@@ -65,7 +65,7 @@ impl CollisionDetector {
     }
 
     /// Collisions per box.
-    pub fn per_box(&self) -> Vec<u32> {
+    pub(crate) fn per_box(&self) -> Vec<u32> {
         let mut n = vec![0u32; self.boxes.len()];
         for e in &self.events {
             n[e.box_index] += 1;

@@ -14,7 +14,7 @@ use crate::scenario::pick_place::PickPlaceLayout;
 
 /// A library to upload: its guides' names and table bytes, and where it is stored.
 #[derive(Debug, Clone)]
-pub struct GuideUpload {
+pub(crate) struct GuideUpload {
     /// Folder of the library.
     pub folder: PathBuf,
     /// Guide names, slot order.
@@ -60,7 +60,7 @@ fn tables_of(lib: &Library, folder: &Path, decisions: Vec<String>) -> anyhow::Re
 ///
 /// # Errors
 /// Library and learning errors.
-pub fn default_library(dir: &Path, opts: &PickPlaceOptions) -> anyhow::Result<GuideUpload> {
+pub(crate) fn default_library(dir: &Path, opts: &PickPlaceOptions) -> anyhow::Result<GuideUpload> {
     let mut lib = fresh_folder(dir)?;
     let layout = PickPlaceLayout::default();
     let cfg = PathDemoConfig {
@@ -84,7 +84,7 @@ pub fn default_library(dir: &Path, opts: &PickPlaceOptions) -> anyhow::Result<Gu
 ///
 /// # Errors
 /// Library and learning errors.
-pub fn personal_library(
+pub(crate) fn personal_library(
     dir: &Path,
     seed: u64,
     opts: &PickPlaceOptions,

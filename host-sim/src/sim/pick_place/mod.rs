@@ -50,22 +50,22 @@ use super::link::Link;
 use super::options::RunOptions;
 
 pub use collisions::{CollisionDetector, CollisionEvent, contact_points, path_collisions};
-pub use library::{GuideUpload, default_library, personal_library};
+pub(crate) use library::{default_library, personal_library};
 pub use report::{DiscTime, MeanSd, PickPlaceReport, PickPlaceTrial};
 
 /// Radius of a carried disc (m).
 pub const DISC_RADIUS: f64 = 0.03;
 /// Radius of the gripper's outline without a disc (m).
-pub const GRIPPER_RADIUS: f64 = 0.015;
+pub(crate) const GRIPPER_RADIUS: f64 = 0.015;
 /// Samples of each uploaded guide table (the firmware's capacity, `GUIDE_CAPACITY`).
-pub const TABLE_SAMPLES: usize = shared::wire::table::GUIDE_CAPACITY;
+pub(crate) const TABLE_SAMPLES: usize = shared::wire::table::GUIDE_CAPACITY;
 /// Order the discs are placed in: blue, brown, black, then again (two repetitions per box,
 /// seed 001 §7.3 `r1`, `r2`).
-pub const DISC_ORDER: [usize; 6] = [0, 2, 4, 1, 3, 5];
+pub(crate) const DISC_ORDER: [usize; 6] = [0, 2, 4, 1, 3, 5];
 
 /// `--guides`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum GuideSet {
+pub(crate) enum GuideSet {
     /// No guide (seed 001 `pp1`).
     None,
     /// The expert's default guides (`pp2`).
@@ -76,7 +76,7 @@ pub enum GuideSet {
 
 impl GuideSet {
     /// The CLI name.
-    pub fn name(self) -> &'static str {
+    pub(crate) fn name(self) -> &'static str {
         match self {
             GuideSet::None => "none",
             GuideSet::Default => "default",
@@ -86,7 +86,7 @@ impl GuideSet {
 }
 
 /// Options of a pick-and-place run.
-pub struct PickPlaceOptions {
+pub(crate) struct PickPlaceOptions {
     /// Firmware, bus, seeds, trials, output, rate, time limit, progress.
     pub run: RunOptions,
     /// Which guides.
@@ -128,7 +128,7 @@ impl Default for PickPlaceOptions {
 ///
 /// # Errors
 /// Setup failures: output directory, bus, firmware, rejected uploads, guide learning.
-pub fn run(opts: &mut PickPlaceOptions) -> anyhow::Result<PickPlaceReport> {
+pub(crate) fn run(opts: &mut PickPlaceOptions) -> anyhow::Result<PickPlaceReport> {
     let out = opts.run.out.clone();
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
     signal_hook::flag::register(signal_hook::consts::SIGINT, opts.run.stop.clone())?;

@@ -87,7 +87,7 @@ pub struct MeanSd {
 
 impl MeanSd {
     /// Of `v`; `None` when empty.
-    pub fn of(v: &[f64]) -> Option<Self> {
+    pub(crate) fn of(v: &[f64]) -> Option<Self> {
         if v.is_empty() {
             return None;
         }
@@ -131,7 +131,7 @@ pub struct PickPlaceReport {
 }
 
 impl PickPlaceReport {
-    pub(crate) fn new(trials: Vec<PickPlaceTrial>, aborted: Option<String>) -> Option<Self> {
+    pub fn new(trials: Vec<PickPlaceTrial>, aborted: Option<String>) -> Option<Self> {
         let first = trials.first()?.clone();
         let n = trials.len();
         let totals: Vec<f64> = trials.iter().filter_map(|t| t.total_time_s).collect();
@@ -176,7 +176,7 @@ impl PickPlaceReport {
     }
 
     /// A few human-readable lines.
-    pub fn summary(&self) -> String {
+    pub(crate) fn summary(&self) -> String {
         let f = &self.first;
         let ms = |m: &Option<MeanSd>| {
             m.map_or_else(|| "-".into(), |m| format!("{:.2} (sd {:.2})", m.mean, m.sd))
