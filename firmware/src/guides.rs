@@ -51,6 +51,9 @@ use crate::config::{Config, GuideWeighting};
 /// Number of guides in the library (the wire's guide indices `0..MAX_GUIDES`).
 pub const MAX_GUIDES: usize = shared::wire::messages::MAX_GUIDES as usize;
 
+/// `D ln 2π` of eq. (15) with `D = 3`, computed in `f64` and rounded once.
+const LN_2PI_3D: f32 = (3.0 * LN_2PI) as f32;
+
 /// Gauss–Newton steps of the projection refinement (quadratic convergence near the rail;
 /// three steps bring a straight segment to machine precision after the first).
 const PROJECTION_STEPS: usize = 4;
@@ -514,8 +517,7 @@ impl GuideLibrary {
                     report.h = libm::expf(-0.5 * m2);
                     if sl.presence > 0.0 {
                         // ln(a_n g_n), g of eq. (15) with D = 3.
-                        let lg =
-                            libm::logf(sl.presence) - 0.5 * (m2 + log_det + 3.0 * LN_2PI as f32);
+                        let lg = libm::logf(sl.presence) - 0.5 * (m2 + log_det + LN_2PI_3D);
                         max_log = max_log.max(lg);
                         if let Some(t) = terms.get_mut(i) {
                             *t = Some((lg, report.h, f));
