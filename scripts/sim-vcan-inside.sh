@@ -10,17 +10,12 @@
 # it, so the camera runs at 5 Hz (seed 8 still inserts into F within tolerance, at 11.9 s
 # simulated); the 15 s limit bounds a trial that goes wrong. The report is checked outside the VM by
 # scripts/check-sim-report.py --fixtures multimodal --inserted.
-if [ $# -ne 3 ]; then
-  echo "usage: $0 HOST_SIM VF_FIRMWARE OUT_DIR" >&2
-  exit 2
-fi
+. "$(dirname "$0")/vm-lib.sh"
+usage_or_exit $# 3 "HOST_SIM VF_FIRMWARE OUT_DIR"
 sim=$1
 fw=$2
 out=$3
-if ! ip link show vcan0 >/dev/null 2>&1; then
-  echo "FAIL: no vcan0 inside the VM (interfaces: $(ls /sys/class/net | tr '\n' ' '))" >&2
-  exit 3
-fi
+require_vcan0
 mkdir -p "$out"
 start=$(date +%s)
 "$sim" run --can vcan0 --firmware "$fw" --seed 8 --fixtures multimodal --camera-hz 5 \

@@ -8,18 +8,12 @@
 #     copied to CAPTURE_FILE afterwards;
 #  2. the fault-injection run, not captured (its corrupted frames are meant to be rejected).
 # Every step runs even when an earlier one failed; the exit status is non-zero if any failed.
-if [ $# -ne 3 ]; then
-  echo "usage: $0 CAPTURE_FILE LOCKSTEP_TEST_BINARY SOCKETCAN_TEST_BINARY" >&2
-  exit 2
-fi
+. "$(dirname "$0")/vm-lib.sh"
+usage_or_exit $# 3 "CAPTURE_FILE LOCKSTEP_TEST_BINARY SOCKETCAN_TEST_BINARY"
 cap=$1
 t=$2
 s=$3
-# The VM creates vcan0 before running us; without it every test below would fail obscurely.
-if ! ip link show vcan0 >/dev/null 2>&1; then
-  echo "FAIL: no vcan0 inside the VM (interfaces: $(ls /sys/class/net | tr '\n' ' '))" >&2
-  exit 3
-fi
+require_vcan0
 rc=0
 echo "== SocketCAN backend test on vcan0 (vcan required) =="
 VF_TEST_CAN=vcan0 "$s" --test-threads 1 --nocapture || rc=$?
