@@ -29,6 +29,15 @@ pub const DIM: usize = 6;
 /// available in `core`, so it is written out).
 pub const LN_2PI: f64 = 1.837_877_066_409_345_5;
 
+/// The log-density of a `dim`-dimensional normal distribution from the log-determinant of its
+/// covariance and the squared Mahalanobis distance of the point:
+/// `−½ (dim ln 2π + ln|Σ| + d²)` (seed 000 eq. (4), seed 001 eq. (15)). Every Gaussian density
+/// of the host and the contract goes through here; the firmware's guide tick folds the constant
+/// into its own precomputed term.
+pub fn log_normal<T: Real>(dim: usize, log_det: T, mahalanobis_sq: T) -> T {
+    -(T::lit(dim as f64) * T::lit(LN_2PI) + log_det + mahalanobis_sq) * T::lit(0.5)
+}
+
 /// A Gaussian on R³×S³: mean pose and covariance in the mean's tangent space.
 #[derive(Debug, Clone, Copy)]
 pub struct Gaussian<T: Real> {
@@ -160,7 +169,6 @@ impl<T: Real> Gaussian<T> {
     /// The log-density of eq. (4) of seed 000:
     /// `−½ (d ln 2π + ln|Σ| + log_μ(x)ᵀ Σ⁻¹ log_μ(x))`, `d = 6`.
     pub fn log_density(&self, x: &Pose<T>) -> T {
-        let d = T::lit(DIM as f64);
-        -(d * T::lit(LN_2PI) + self.log_det() + self.mahalanobis_sq(x)) * T::lit(0.5)
+        log_normal(DIM, self.log_det(), self.mahalanobis_sq(x))
     }
 }

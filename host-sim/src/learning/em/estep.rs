@@ -4,17 +4,13 @@
 
 use nalgebra::{DMatrix, DVector};
 use rayon::prelude::*;
-use shared::gaussian::LN_2PI;
 
 use super::{CHUNK, ComponentStats, EStep, Gmm, PRUNE_NATS, check_ragged, cholesky};
 use crate::learning::error::{LearnError, Result};
 use crate::learning::manifold::Manifold;
 
-/// `ln N(x; μ, Σ) = −½(D ln 2π + ln|Σ| + d²)` of a `dim`-dimensional Gaussian from `ln|Σ|`
-/// and the squared Mahalanobis distance `d²` (seed 001 eq. 10).
-pub(crate) fn log_normal(dim: usize, log_det: f64, mahalanobis_sq: f64) -> f64 {
-    -0.5 * (dim as f64 * LN_2PI + log_det + mahalanobis_sq)
-}
+/// `ln N(x; μ, Σ)` from `ln|Σ|` and `d²` (seed 001 eq. 10): the contract's one definition.
+pub(crate) use shared::gaussian::log_normal;
 
 /// A component prepared for density evaluation.
 struct Prepared {
