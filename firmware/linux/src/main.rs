@@ -96,6 +96,12 @@ struct Args {
     /// Test faults: probability of corrupting a received frame.
     #[arg(long, default_value_t = 0.0)]
     fault_corrupt: f64,
+    /// Test faults: probability of delivering a received frame twice.
+    #[arg(long, default_value_t = 0.0)]
+    fault_duplicate: f64,
+    /// Test faults: probability of swapping a received frame with the next one.
+    #[arg(long, default_value_t = 0.0)]
+    fault_reorder: f64,
     /// Test faults: seed.
     #[arg(long, default_value_t = 1)]
     fault_seed: u64,
@@ -165,13 +171,24 @@ impl Loop {
 
 fn open_bus(a: &Args, spec: &BusSpec) -> anyhow::Result<DynBus> {
     let base = spec.open()?;
-    let faulty = a.fault_drop > 0.0 || a.fault_corrupt > 0.0;
+    let faulty = [
+        a.fault_drop,
+        a.fault_corrupt,
+        a.fault_duplicate,
+        a.fault_reorder,
+    ]
+    .iter()
+    .any(|&p| p > 0.0);
     let mut bus: DynBus = if faulty {
         let mut cfg = FaultConfig::none(a.fault_seed);
         cfg.rx.drop =
             Probability::new(a.fault_drop).map_err(|e| anyhow::anyhow!("--fault-drop: {e:?}"))?;
         cfg.rx.corrupt = Probability::new(a.fault_corrupt)
             .map_err(|e| anyhow::anyhow!("--fault-corrupt: {e:?}"))?;
+        cfg.rx.duplicate = Probability::new(a.fault_duplicate)
+            .map_err(|e| anyhow::anyhow!("--fault-duplicate: {e:?}"))?;
+        cfg.rx.reorder = Probability::new(a.fault_reorder)
+            .map_err(|e| anyhow::anyhow!("--fault-reorder: {e:?}"))?;
         let inj: FaultInjector<_> =
             FaultInjector::new(base, cfg).map_err(|e| anyhow::anyhow!("fault config: {e:?}"))?;
         BoxedBus::new(IoBus(inj))

@@ -21,7 +21,9 @@
 //!    [`FaultInjector::set_time`], reaches a deadline ([`Delay`]);
 //! 4. **reorder** — the frame is held until the next frame of the same direction has gone
 //!    through, then released right after it (a swap); if no frame follows within
-//!    `reorder_max_polls` polls it is released alone.
+//!    `reorder_max_polls` polls it is released alone;
+//! 5. **duplicate** — a frame that passes (is neither dropped nor held) is delivered twice in
+//!    a row, as a transmitter that missed its ACK slot sends it again on a real bus.
 //!
 //! Held outgoing frames are handed to the inner bus at the start of the next `send` or
 //! `recv` once due. If a hold queue (`HOLD` frames per direction) is full, the frame passes
@@ -156,6 +158,8 @@ pub struct DirectionFaults {
     pub reorder: Probability,
     /// Polls after which a frame held for reordering is released even if none followed.
     pub reorder_max_polls: u32,
+    /// Probability a passing frame is delivered twice.
+    pub duplicate: Probability,
 }
 
 impl DirectionFaults {
@@ -168,6 +172,7 @@ impl DirectionFaults {
         delay_by: Delay::Polls { min: 1, max: 1 },
         reorder: Probability::NEVER,
         reorder_max_polls: 8,
+        duplicate: Probability::NEVER,
     };
 
     fn validate(&self) -> Result<(), FaultConfigError> {
@@ -279,6 +284,8 @@ pub struct DirectionStats {
     pub reordered: u64,
     /// Frames that should have been delayed but the hold queue was full (they passed).
     pub hold_overflow: u64,
+    /// Frames delivered a second time (each copy also counts in `passed`).
+    pub duplicated: u64,
 }
 
 /// Counters for both directions.
@@ -314,7 +321,8 @@ struct Reordered {
 enum Verdict {
     Dropped,
     Held,
-    Pass(Frame),
+    /// Passes; `true`: delivered twice.
+    Pass(Frame, bool),
 }
 
 /// The fault-injecting wrapper; `HOLD` is the capacity of each direction's hold queue.
@@ -338,6 +346,8 @@ impl<B: CanBus, const HOLD: usize> FaultInjector<B, HOLD> {
     /// # Errors
     /// [`FaultConfigError`] for an invalid configuration.
     pub fn new(inner: B, cfg: FaultConfig) -> Result<Self, FaultConfigError> {
+        // A duplicate and the frame it overtook must both fit the receive side's ready queue.
+        const { assert!(HOLD >= 2, "a FaultInjector needs HOLD >= 2") };
         cfg.tx.validate()?;
         cfg.rx.validate()?;
         Ok(Self {
@@ -502,7 +512,11 @@ impl<B: CanBus, const HOLD: usize> FaultInjector<B, HOLD> {
                 return Verdict::Held;
             }
         }
-        Verdict::Pass(frame)
+        let twice = self.rng.chance(faults.duplicate);
+        if twice {
+            self.dir_stats(tx).duplicated += 1;
+        }
+        Verdict::Pass(frame, twice)
     }
 
     /// Takes up to `limit` due frames out of a hold queue, in the order they were held;
@@ -571,9 +585,11 @@ impl<B: CanBus, const HOLD: usize> CanBus for FaultInjector<B, HOLD> {
         self.release_tx()?;
         match self.judge(*frame, true) {
             Verdict::Dropped | Verdict::Held => Ok(()),
-            Verdict::Pass(f) => {
-                self.stats.tx.passed += 1;
-                self.inner.send(&f).map_err(FaultError::Send)?;
+            Verdict::Pass(f, twice) => {
+                for _ in 0..1 + usize::from(twice) {
+                    self.stats.tx.passed += 1;
+                    self.inner.send(&f).map_err(FaultError::Send)?;
+                }
                 // A frame held for reordering goes right after the one that overtook it.
                 if let Some(r) = self.tx_reorder.take() {
                     self.stats.tx.passed += 1;
@@ -596,10 +612,14 @@ impl<B: CanBus, const HOLD: usize> CanBus for FaultInjector<B, HOLD> {
             let Some(f) = self.inner.recv().map_err(FaultError::Recv)? else {
                 return Ok(None);
             };
-            if let Verdict::Pass(f) = self.judge(f, false) {
-                // The ready queue is empty here (it is drained first), so this fits.
+            if let Verdict::Pass(f, twice) = self.judge(f, false) {
+                // The ready queue is empty here (it is drained first), so these fit (HOLD ≥ 2,
+                // checked at construction): the copy comes next, then a frame it overtook.
                 if let Some(r) = self.rx_reorder.take() {
                     let _ = self.rx_ready.push_back(r.frame);
+                }
+                if twice {
+                    let _ = self.rx_ready.push_front(f);
                 }
                 self.stats.rx.passed += 1;
                 return Ok(Some(f));
@@ -814,6 +834,7 @@ mod tests {
             delay_by: Delay::Polls { min: 1, max: 5 },
             reorder: Probability::new(0.1).unwrap(),
             reorder_max_polls: 3,
+            duplicate: Probability::new(0.1).unwrap(),
         };
         cfg.tx = faults;
         cfg.rx = faults;
@@ -834,11 +855,74 @@ mod tests {
         assert_eq!(a.held(), 0);
         let s = a.stats();
         assert_eq!(s.tx.seen, 500);
-        assert_eq!(s.tx.passed + s.tx.dropped, 500);
+        // Every frame is dropped or passes, a duplicated one twice.
+        assert_eq!(s.tx.passed + s.tx.dropped, 500 + s.tx.duplicated);
         assert_eq!(s.rx.seen, 500);
-        assert_eq!(s.rx.passed + s.rx.dropped, 500);
+        assert_eq!(s.rx.passed + s.rx.dropped, 500 + s.rx.duplicated);
         assert_eq!(got, s.rx.passed);
         assert_eq!(drain(&mut b).len() as u64, s.tx.passed);
         assert!(s.tx.delayed > 0 && s.tx.reordered > 0 && s.tx.corrupted > 0);
+        assert!(s.tx.duplicated > 0 && s.rx.duplicated > 0);
+    }
+
+    #[test]
+    fn duplicates_arrive_twice_in_a_row_both_directions() {
+        let hub: Hub<2, 64> = Hub::new();
+        let mut b = hub.attach().unwrap();
+        let mut cfg = FaultConfig::none(5);
+        cfg.tx.duplicate = Probability::ALWAYS;
+        let mut a = FaultInjector::<_>::new(hub.attach().unwrap(), cfg).unwrap();
+        for i in 0..3 {
+            a.send(&frame(i)).unwrap();
+        }
+        let ids: std::vec::Vec<u32> = drain(&mut b).iter().map(Frame::id).collect();
+        assert_eq!(ids, [0, 0, 1, 1, 2, 2]);
+        assert_eq!((a.stats().tx.duplicated, a.stats().tx.passed), (3, 6));
+
+        // rx side, together with reordering: the copy comes right after its original, then
+        // the frame it overtook.
+        let mut cfg = FaultConfig::none(5);
+        cfg.rx.duplicate = Probability::ALWAYS;
+        let mut rx = FaultInjector::<_>::new(a.into_inner(), cfg).unwrap();
+        for i in 10..12 {
+            b.send(&frame(i)).unwrap();
+        }
+        let mut ids = std::vec::Vec::new();
+        while let Some(f) = rx.recv().unwrap() {
+            ids.push(f.id());
+        }
+        assert_eq!(ids, [10, 10, 11, 11]);
+        let mut cfg = FaultConfig::none(6);
+        cfg.rx.duplicate = Probability::ALWAYS;
+        cfg.rx.reorder = Probability::new(0.5).unwrap();
+        rx.set_config(cfg).unwrap();
+        let before = rx.stats().rx;
+        for i in 20..40 {
+            b.send(&frame(i)).unwrap();
+        }
+        let mut ids = std::vec::Vec::new();
+        for _ in 0..100 {
+            if let Some(f) = rx.recv().unwrap() {
+                ids.push(f.id());
+            }
+        }
+        // Every frame that passed came twice, its copy right behind it; a frame held for
+        // reordering is released once, after the frame that overtook it.
+        let st = rx.stats().rx;
+        let (dup, held) = (
+            st.duplicated - before.duplicated,
+            st.reordered - before.reordered,
+        );
+        assert!(held > 0);
+        assert_eq!(dup + held, 20);
+        assert_eq!(ids.len() as u64, 2 * dup + held);
+        for id in 20..40 {
+            let at: std::vec::Vec<usize> = (0..ids.len()).filter(|&i| ids[i] == id).collect();
+            match at.as_slice() {
+                [_] => {}
+                [i, j] => assert_eq!(*j, i + 1, "{ids:?}"),
+                _ => panic!("frame {id} delivered {} times: {ids:?}", at.len()),
+            }
+        }
     }
 }

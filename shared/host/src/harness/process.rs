@@ -39,6 +39,10 @@ pub struct RxFaults {
     pub drop: f64,
     /// Probability of corrupting a frame.
     pub corrupt: f64,
+    /// Probability of delivering a frame twice.
+    pub duplicate: f64,
+    /// Probability of swapping a frame with the next one.
+    pub reorder: f64,
     /// Seed of the injector.
     pub seed: u64,
 }
@@ -62,7 +66,7 @@ pub struct FirmwareArgs {
     pub log: Option<PathBuf>,
     /// `--trace`: the controller trace CSV.
     pub trace: Option<PathBuf>,
-    /// `--fault-drop`, `--fault-corrupt`, `--fault-seed`.
+    /// `--fault-drop`, `--fault-corrupt`, `--fault-duplicate`, `--fault-reorder`, `--fault-seed`.
     pub faults: Option<RxFaults>,
 }
 
@@ -113,6 +117,8 @@ impl FirmwareArgs {
         if let Some(f) = &self.faults {
             push("--fault-drop", f.drop.to_string().into());
             push("--fault-corrupt", f.corrupt.to_string().into());
+            push("--fault-duplicate", f.duplicate.to_string().into());
+            push("--fault-reorder", f.reorder.to_string().into());
             push("--fault-seed", f.seed.to_string().into());
         }
         a
@@ -307,4 +313,51 @@ pub fn workspace_binary(package: &str, bin: &str) -> io::Result<PathBuf> {
         ));
     }
     Ok(path)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn arguments_name_every_option_set() {
+        let mut a = FirmwareArgs::new(BusSpec::SocketCan("vcan0".into()), LoopMode::Lockstep);
+        a.timing_out = Some(PathBuf::from("t.json"));
+        a.idle_timeout_s = Some(30.0);
+        a.faults = Some(RxFaults {
+            drop: 0.05,
+            corrupt: 0.01,
+            duplicate: 0.01,
+            reorder: 0.02,
+            seed: 7,
+        });
+        let got: Vec<String> = a
+            .to_args()
+            .iter()
+            .map(|s| s.to_string_lossy().into_owned())
+            .collect();
+        let want = [
+            "--can",
+            "vcan0",
+            "--mode",
+            "lockstep",
+            "--rate",
+            "1000",
+            "--timing-out",
+            "t.json",
+            "--idle-timeout",
+            "30",
+            "--fault-drop",
+            "0.05",
+            "--fault-corrupt",
+            "0.01",
+            "--fault-duplicate",
+            "0.01",
+            "--fault-reorder",
+            "0.02",
+            "--fault-seed",
+            "7",
+        ];
+        assert_eq!(got, want);
+    }
 }
