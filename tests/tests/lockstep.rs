@@ -216,6 +216,7 @@ fn upload_table(peer: &mut TestPeer, kind: TableKind, version: u16, bytes: &[u8]
     let policy = UploadPolicy {
         timeout: Duration::from_secs(10),
         resend: Duration::from_secs(1),
+        max_resend: Duration::from_secs(1),
         pace: Duration::from_micros(50),
     };
     match upload(peer, kind, version, bytes, &policy, &AtomicBool::new(false)) {

@@ -1,10 +1,15 @@
 //! A table or configuration upload (`TableBegin`, chunks, `TableCommit`) and its answer, with
 //! one timeout and resend policy for every host program.
 //!
-//! The whole upload is sent again every [`UploadPolicy::resend`] until the firmware answers:
-//! on SocketCAN nobody can tell whether a just-started firmware has opened its socket yet
-//! (frames before that are lost), and on a lossy bus a lost chunk costs one resend, not the
-//! run. Resending the same version is harmless: the receiver restarts on every `TableBegin`.
+//! The whole upload is sent again until the firmware answers, after a wait that starts at
+//! [`UploadPolicy::resend`] and doubles up to [`UploadPolicy::max_resend`] (exponential
+//! backoff: quick on a lossy bus, gentle on a firmware that is still starting): on SocketCAN
+//! nobody can tell whether a just-started firmware has opened its socket yet (frames before
+//! that are lost), and on a lossy bus a lost chunk costs one resend, not the run. A nack that
+//! a lost or damaged frame explains (out of order, length or CRC mismatch, unknown version,
+//! busy) is answered the same way; one that no resend can cure (too long, does not decode,
+//! invalid kind) ends the upload. Resending the same version is harmless: the receiver
+//! restarts on every `TableBegin`.
 
 use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -22,8 +27,10 @@ use super::peer::{Peer, PeerError, RecvTimeout};
 pub struct UploadPolicy {
     /// Give up after this long without an answer.
     pub timeout: Duration,
-    /// Send the whole upload again after this long without an answer.
+    /// Send the whole upload again after this long without an answer (the first wait).
     pub resend: Duration,
+    /// The longest wait between two attempts (the backoff doubles up to it).
+    pub max_resend: Duration,
     /// Pause between two messages of one attempt (a firmware that polls its bus drains its
     /// receive queue between polls; zero for a bus with deep queues).
     pub pace: Duration,
@@ -33,7 +40,8 @@ impl Default for UploadPolicy {
     fn default() -> Self {
         Self {
             timeout: Duration::from_secs(15),
-            resend: Duration::from_secs(1),
+            resend: Duration::from_millis(250),
+            max_resend: Duration::from_secs(1),
             pace: Duration::ZERO,
         }
     }
@@ -44,6 +52,8 @@ impl Default for UploadPolicy {
 pub struct UploadStats {
     /// Attempts sent (1 when the first was answered).
     pub attempts: u32,
+    /// Nacks that a resend answered (lost or damaged frames).
+    pub nacks: u32,
     /// Frames of the attempts that got no answer: the firmware may have missed some or all
     /// of them, so exact frame accounting allows for them.
     pub unanswered_frames: u64,
@@ -54,7 +64,7 @@ pub struct UploadStats {
 pub enum UploadError<E> {
     /// The bytes cannot be uploaded as this kind (too long, invalid kind).
     Prepare(TableKind, WireError),
-    /// The firmware answered with a nack.
+    /// The firmware answered with a nack that no resend can cure.
     Rejected {
         /// Table.
         kind: TableKind,
@@ -134,6 +144,19 @@ pub fn encode_config(cfg: &Config) -> Result<Vec<u8>, WireError> {
     Ok(buf)
 }
 
+/// Whether a resend can cure a nack: the frames were lost, reordered or damaged on the way,
+/// or the firmware could not take the table just then.
+fn curable(reason: NackReason) -> bool {
+    matches!(
+        reason,
+        NackReason::UnknownVersion
+            | NackReason::OutOfOrder
+            | NackReason::LengthMismatch
+            | NackReason::CrcMismatch
+            | NackReason::Busy
+    )
+}
+
 /// Uploads `bytes` as table `kind`, version `version`, and waits for the firmware's
 /// `TableAck` of that kind and version (other messages received meanwhile are passed over).
 ///
@@ -152,6 +175,7 @@ pub fn upload<B: RecvTimeout>(
         .collect();
     let deadline = Instant::now() + policy.timeout;
     let mut stats = UploadStats::default();
+    let mut wait = policy.resend;
     while Instant::now() < deadline {
         if stop.load(Ordering::Relaxed) {
             return Err(UploadError::Stopped);
@@ -164,33 +188,32 @@ pub fn upload<B: RecvTimeout>(
             }
         }
         stats.attempts += 1;
-        let resend_at = (Instant::now() + policy.resend).min(deadline);
-        let mut nack = None;
-        let acked = loop {
+        let resend_at = (Instant::now() + wait).min(deadline);
+        wait = (wait * 2).min(policy.max_resend.max(policy.resend));
+        let answer = loop {
             let left = resend_at.saturating_duration_since(Instant::now());
             if left.is_zero() || stop.load(Ordering::Relaxed) {
-                break false;
+                break None;
             }
             match peer.recv(left.min(Duration::from_millis(50)))? {
                 Some(Message::TableAck(a)) if a.version == version && a.kind == kind => {
-                    break true;
+                    break Some(Ok(()));
                 }
-                Some(Message::TableNack(n)) if n.version == version => {
-                    nack = Some(n.reason);
-                    break false;
-                }
+                Some(Message::TableNack(n)) if n.version == version => break Some(Err(n.reason)),
                 _ => {}
             }
         };
-        if acked {
-            return Ok(stats);
-        }
-        if let Some(reason) = nack {
-            return Err(UploadError::Rejected {
-                kind,
-                version,
-                reason,
-            });
+        match answer {
+            Some(Ok(())) => return Ok(stats),
+            Some(Err(reason)) if !curable(reason) => {
+                return Err(UploadError::Rejected {
+                    kind,
+                    version,
+                    reason,
+                });
+            }
+            Some(Err(_)) => stats.nacks += 1,
+            None => {}
         }
         stats.unanswered_frames += peer.tx() - before;
     }
