@@ -402,6 +402,9 @@ impl Node {
             frames_tx: self.counters.frames_tx,
             errors,
             config_version: self.config_version,
+            boot: 0,
+            safe_reasons: 0,
+            heartbeat_lost: 0,
         }
     }
 

@@ -165,6 +165,20 @@ pub struct Config {
     pub recover_ramp: f32,
     /// Nominal control period (s); measured periods are clamped to [0, 4×] this.
     pub period: f32,
+    /// Rate limit of the fixture force (N/s): every change of the fixture wrench — a new
+    /// table, configuration, guide or expert, an expert disappearing, `VisionClear` — blends
+    /// in at no more than this. 1000 N/s is 1 N per 1 ms tick.
+    pub vf_slew_force: f32,
+    /// Rate limit of the fixture moment (N·m/s).
+    pub vf_slew_moment: f32,
+    /// Capacity of the fixtures' energy tank (J): the most energy the fixtures can deliver
+    /// to the arm beyond what they absorbed from it (passivity, see `firmware::tank`).
+    pub tank_capacity: f32,
+    /// Tank level (J) below which the fixture wrench is scaled down, linearly to zero at an
+    /// empty tank.
+    pub tank_low: f32,
+    /// A tick later than this (s) after the previous one is a stall: the safe state.
+    pub stall_bound: f32,
 }
 
 impl Default for Config {
@@ -212,6 +226,11 @@ impl Default for Config {
             joint_timeout_ticks: 10,
             recover_ramp: 0.5,
             period: 1e-3,
+            vf_slew_force: 1000.0,
+            vf_slew_moment: 100.0,
+            tank_capacity: 8.0,
+            tank_low: 1.0,
+            stall_bound: 5e-3,
         }
     }
 }
@@ -228,6 +247,11 @@ pub enum ConfigError {
     Negative(&'static str),
     /// A pose parameter does not hold a unit quaternion.
     BadPose(&'static str),
+    /// A parameter lies outside the firmware's compiled safety envelope (a configuration
+    /// may only tighten it).
+    OutsideEnvelope(&'static str),
+    /// Two parameters contradict each other (e.g. `tank_low` above `tank_capacity`).
+    Inconsistent(&'static str),
 }
 
 impl fmt::Display for ConfigError {
@@ -237,6 +261,10 @@ impl fmt::Display for ConfigError {
             ConfigError::NotPositive(p) => write!(f, "config: {p} must be positive"),
             ConfigError::Negative(p) => write!(f, "config: {p} must not be negative"),
             ConfigError::BadPose(p) => write!(f, "config: {p} is not a valid pose"),
+            ConfigError::OutsideEnvelope(p) => {
+                write!(f, "config: {p} exceeds the firmware's safety envelope")
+            }
+            ConfigError::Inconsistent(p) => write!(f, "config: {p} contradicts another parameter"),
         }
     }
 }
@@ -307,6 +335,17 @@ impl Config {
         positive("guide_j_min", self.guide_j_min)?;
         non_negative("guide_fade", self.guide_fade)?;
         positive("period", self.period)?;
+        positive("vf_slew_force", self.vf_slew_force)?;
+        positive("vf_slew_moment", self.vf_slew_moment)?;
+        positive("tank_capacity", self.tank_capacity)?;
+        positive("tank_low", self.tank_low)?;
+        if self.tank_low > self.tank_capacity {
+            return Err(ConfigError::Inconsistent("tank_low"));
+        }
+        positive("stall_bound", self.stall_bound)?;
+        if self.stall_bound <= self.period {
+            return Err(ConfigError::Inconsistent("stall_bound"));
+        }
         if self.joint_timeout_ticks == 0 {
             return Err(ConfigError::NotPositive("joint_timeout_ticks"));
         }

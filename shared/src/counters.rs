@@ -24,6 +24,26 @@ pub struct NodeCounters {
     pub ignored: u32,
     /// Ticks the loop reported as overrun.
     pub overruns: u32,
+    /// Joint states dropped as not fresh: a duplicate or older tick than the last one used
+    /// (reordered, replayed), or one too old or from the future for the node's tick.
+    pub states_stale: u32,
+    /// Joint states dropped because the drive reported `FAULT` or did not set `VALID`.
+    pub states_faulty: u32,
+    /// Camera frames dropped as not fresh: a stamp not newer than the last frame applied
+    /// (replayed, reordered) or older than `expert_max_age` on the controller clock.
+    pub vision_frames_stale: u32,
+    /// Configuration uploads rejected (invalid, or outside the compiled envelope).
+    pub configs_rejected: u32,
+    /// Unfinished uploads abandoned after the upload timeout.
+    pub uploads_timed_out: u32,
+    /// Uploads refused with `Busy` (another upload in progress).
+    pub uploads_busy: u32,
+    /// Ticks that came later than the stall bound after the previous one.
+    pub stalls: u32,
+    /// Bus faults reported by the target (transmit errors, error-passive, bus-off).
+    pub bus_faults: u32,
+    /// Heartbeat timeouts of other nodes.
+    pub heartbeats_lost: u32,
 }
 
 /// Event counters of the controller (`firmware::Controller`) since start (saturating).
@@ -41,4 +61,12 @@ pub struct ControllerCounters {
     pub nonfinite: u32,
     /// Entries into the safe state.
     pub safe_entries: u32,
+    /// Joint states rejected as implausible (outside the arm's position or velocity limits).
+    pub joints_implausible: u32,
+    /// Ticks in which the fixture wrench's rate limit (blending) acted.
+    pub slew_limited: u32,
+    /// Ticks in which a low energy tank scaled the fixture wrench down.
+    pub tank_limited: u32,
+    /// Ticks with fixtures held off by the node (not configured, faults, shutdown).
+    pub held_safe: u32,
 }

@@ -52,6 +52,9 @@ fn status(node: NodeRole) -> Status {
         frames_tx: 2_000_000,
         errors: 3,
         config_version: 7,
+        boot: 12,
+        safe_reasons: 0x0021,
+        heartbeat_lost: 0x05,
     }
 }
 
@@ -279,7 +282,7 @@ fn sizes_and_frames_per_message() {
     );
     assert_eq!(
         n(&Message::Status(status(NodeRole::Host)))[0].data().len(),
-        24
+        32
     );
     let sync = n(&Message::Sync(Sync {
         tick: 1,
@@ -465,13 +468,13 @@ fn a_single_bit_flip_anywhere_in_a_fixed_frame_is_detected() {
             "every flip counted"
         );
         // Sync: 12 B of fields and 2 B of CRC caught by the CRC, 2 B of padding by the
-        // zero-padding rule; every other layout is all fields and CRC.
+        // zero-padding rule; Status: 1 B of padding; the other layouts are fields and CRC.
         let padding = f.data().len() - layout::crc_at(m.kind()).unwrap() - 2;
         assert_eq!(c.trailing_bytes as usize, padding * 8);
         assert_eq!(c.bad_crc as usize, (f.data().len() - padding) * 8);
     }
     // 2 joint states, 2 torque commands, 5 statuses, 1 sync.
-    assert_eq!(checked, 8 * (2 * 64 + 2 * 20 + 5 * 24 + 16));
+    assert_eq!(checked, 8 * (2 * 64 + 2 * 20 + 5 * 32 + 16));
 }
 
 #[test]
@@ -989,8 +992,8 @@ fn config_bytes(c: &Config) -> Vec<u8> {
 
 #[test]
 fn config_sizes_are_the_documented_ones() {
-    assert_eq!(table::CONFIG_MAX_LEN, 348);
-    assert_eq!(config_bytes(&Config::default()).len(), 344);
+    assert_eq!(table::CONFIG_MAX_LEN, 368);
+    assert_eq!(config_bytes(&Config::default()).len(), 364);
     let worst = Config {
         joint_timeout_ticks: u32::MAX,
         ..Config::default()
@@ -1310,6 +1313,9 @@ fn write_dbc_fixture() {
                 sig.insert("frames_tx".into(), json!(s.frames_tx));
                 sig.insert("errors".into(), json!(s.errors));
                 sig.insert("config_version".into(), json!(s.config_version));
+                sig.insert("boot".into(), json!(s.boot));
+                sig.insert("safe_reasons".into(), json!(s.safe_reasons));
+                sig.insert("heartbeat_lost".into(), json!(s.heartbeat_lost));
             }
             _ => unreachable!(),
         }
@@ -1382,19 +1388,24 @@ fn message() -> impl Strategy<Value = Message> {
             0..5u8,
             any::<u16>(),
             any::<[u32; 3]>(),
-            any::<u16>()
+            any::<(u16, u32, u16, u8)>()
         )
             .prop_map(
-                |(n, tick, st, flags, c, config_version)| Message::Status(Status {
-                    node: NodeRole::from_index(n).unwrap(),
-                    tick,
-                    state: NodeState::from_u8(st).unwrap(),
-                    flags,
-                    frames_rx: c[0],
-                    frames_tx: c[1],
-                    errors: c[2],
-                    config_version,
-                })
+                |(n, tick, st, flags, c, (config_version, boot, safe_reasons, heartbeat_lost))| {
+                    Message::Status(Status {
+                        node: NodeRole::from_index(n).unwrap(),
+                        tick,
+                        state: NodeState::from_u8(st).unwrap(),
+                        flags,
+                        frames_rx: c[0],
+                        frames_tx: c[1],
+                        errors: c[2],
+                        config_version,
+                        boot,
+                        safe_reasons,
+                        heartbeat_lost,
+                    })
+                }
             ),
         (any::<u32>(), a6(), any::<(u8, u16, u8, u16)>(), a3()).prop_map(|(tick, wrench, i, w)| {
             Message::Telemetry(Telemetry {
@@ -1593,6 +1604,7 @@ proptest! {
             l_w: pos[1],
             max_torque_rate: pos[2],
             period: pos[3],
+            stall_bound: pos[3] * 2.0,
             k_vs: gains,
             d_couple: gains,
             free_insertion_axis: flags[0],

@@ -36,7 +36,7 @@ LAYOUT = {
     "TORQUE_CMD_INPUT": (20, 20),
     "JOINT_STATE_REMOTE": (64, 64),
     "JOINT_STATE_INPUT": (64, 64),
-    **{f"STATUS_{n}": (24, 24) for n in ("CONTROLLER", "REMOTEDRIVES", "INPUTDRIVES", "PERCEPTION", "HOST")},
+    **{f"STATUS_{n}": (32, 31) for n in ("CONTROLLER", "REMOTEDRIVES", "INPUTDRIVES", "PERCEPTION", "HOST")},
 }
 
 

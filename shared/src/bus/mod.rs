@@ -20,6 +20,35 @@ use crate::frame::Frame;
 pub mod fault;
 pub mod loopback;
 
+/// The error state of a CAN interface, as its backend knows it (ISO 11898-1 fault
+/// confinement, plus an interface that is down). The node treats anything worse than
+/// [`BusHealth::Warning`] as a bus fault and enters its safe state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, PartialOrd, Ord)]
+pub enum BusHealth {
+    /// Error-active: normal operation.
+    #[default]
+    Active,
+    /// An error counter passed the warning level (96); still communicating.
+    Warning,
+    /// Error-passive (an error counter ≥ 128): the node may not signal errors, frames may be
+    /// lost.
+    Passive,
+    /// Bus-off (transmit error counter > 255): the controller takes no part in the bus.
+    BusOff,
+    /// The interface is down or gone (e.g. `ip link set … down`, a removed adapter).
+    Down,
+}
+
+impl BusHealth {
+    /// True for the states the node must treat as a bus fault.
+    pub const fn is_fault(self) -> bool {
+        matches!(
+            self,
+            BusHealth::Passive | BusHealth::BusOff | BusHealth::Down
+        )
+    }
+}
+
 /// A CAN (FD) interface: send a frame, poll for a received one.
 pub trait CanBus {
     /// The backend's error (I/O, bus-off, full queue, …).
@@ -37,6 +66,12 @@ pub trait CanBus {
     /// # Errors
     /// The backend's error (e.g. the interface went down).
     fn recv(&mut self) -> Result<Option<Frame>, Self::Error>;
+
+    /// The interface's error state as last observed (error frames, interface state). A
+    /// backend that cannot tell reports [`BusHealth::Active`]; wrappers forward it.
+    fn health(&mut self) -> BusHealth {
+        BusHealth::Active
+    }
 }
 
 /// A mutable borrow of a bus is a bus, so wrappers ([`fault::FaultInjector`], the logger)
@@ -52,5 +87,10 @@ impl<B: CanBus + ?Sized> CanBus for &mut B {
     #[inline]
     fn recv(&mut self) -> Result<Option<Frame>, Self::Error> {
         (**self).recv()
+    }
+
+    #[inline]
+    fn health(&mut self) -> BusHealth {
+        (**self).health()
     }
 }

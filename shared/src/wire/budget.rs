@@ -12,7 +12,7 @@
 //! The deployment has two buses ([`BUS_A`] remote side, [`BUS_B`] input side);
 //! [`LOCKSTEP_SIM`] is the single-bus lockstep simulation (with SYNC), for information only.
 //! The cyclic frame lengths are those of [`layout`], end-to-end CRC-16 included: SYNC 16 B,
-//! joint state 64 B, torque command 20 B (i16 torques), status 24 B.
+//! joint state 64 B, torque command 20 B (i16 torques), status 32 B.
 //!
 //! Field sizes from ISO 11898-1:2015 for an 11-bit identifier (FD base format, BRS set):
 //!
@@ -348,7 +348,7 @@ mod tests {
                 TORQUE_FRAME_LEN,
                 STATUS_FRAME_LEN
             ),
-            (16, 64, 20, 24)
+            (16, 64, 20, 32)
         );
         assert_eq!(
             crate::frame::fd_padded_len(Telemetry::POSTCARD_MAX_SIZE),
@@ -365,9 +365,9 @@ mod tests {
         // µs of bus time per second, flow by flow (docs/protocol.md, per-bus table).
         assert_eq!(
             per_flow_us(&BUS_A),
-            [0, 168_800, 80_800, 162_048, 3_750, 8_880, 2_664, 16_880]
+            [0, 168_800, 80_800, 162_048, 3_750, 10_480, 3_144, 16_880]
         );
-        assert_eq!(BUS_A.load_ppm(NOMINAL_RATES), 443_822);
+        assert_eq!(BUS_A.load_ppm(NOMINAL_RATES), 445_902);
         assert!(BUS_A.load_ppm(NOMINAL_RATES) <= LOAD_LIMIT_PPM);
         // Headroom: five more experts at 30 Hz still fit, a sixth does not.
         assert_eq!(BUS_A.max_experts(NOMINAL_RATES, LOAD_LIMIT_PPM), Some(21));
@@ -377,9 +377,9 @@ mod tests {
     fn bus_b_is_under_half_load() {
         assert_eq!(
             per_flow_us(&BUS_B),
-            [0, 168_800, 80_800, 0, 0, 8_880, 888, 0]
+            [0, 168_800, 80_800, 0, 0, 10_480, 1_048, 0]
         );
-        assert_eq!(BUS_B.load_ppm(NOMINAL_RATES), 259_368);
+        assert_eq!(BUS_B.load_ppm(NOMINAL_RATES), 261_128);
         assert!(BUS_B.load_ppm(NOMINAL_RATES) <= LOAD_LIMIT_PPM);
     }
 
@@ -389,12 +389,12 @@ mod tests {
         assert_eq!(
             per_flow_us(&LOCKSTEP_SIM),
             [
-                71_800, 337_600, 161_600, 162_048, 3_750, 8_880, 3_552, 16_880
+                71_800, 337_600, 161_600, 162_048, 3_750, 10_480, 4_192, 16_880
             ]
         );
-        assert_eq!(LOCKSTEP_SIM.load_ppm(NOMINAL_RATES), 766_110);
+        assert_eq!(LOCKSTEP_SIM.load_ppm(NOMINAL_RATES), 768_350);
         // The same traffic in real time (no SYNC) on one bus: still far over the target …
-        assert_eq!(ONE_BUS_DEPLOYMENT.load_ppm(NOMINAL_RATES), 694_310);
+        assert_eq!(ONE_BUS_DEPLOYMENT.load_ppm(NOMINAL_RATES), 696_550);
         // … two arms' cyclic frames alone take the whole target (49.9 %) …
         let arms_only = Traffic {
             experts: 0,
@@ -409,7 +409,7 @@ mod tests {
             experts: 0,
             ..ONE_BUS_DEPLOYMENT
         };
-        assert_eq!(no_vision.load_ppm(NOMINAL_RATES), 528_512);
+        assert_eq!(no_vision.load_ppm(NOMINAL_RATES), 530_752);
         assert_eq!(
             ONE_BUS_DEPLOYMENT.max_experts(NOMINAL_RATES, LOAD_LIMIT_PPM),
             None

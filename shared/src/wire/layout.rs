@@ -38,10 +38,10 @@ pub const JOINT_STATE_CRC_AT: usize = 62;
 pub const TORQUE_LEN: usize = 20;
 /// Offset of the CRC in [`TorqueCommand`].
 pub const TORQUE_CRC_AT: usize = 18;
-/// Frame length of [`Status`] (22 bytes of fields, the CRC).
-pub const STATUS_LEN: usize = 24;
+/// Frame length of [`Status`] (29 bytes of fields, the CRC, one byte of padding).
+pub const STATUS_LEN: usize = 32;
 /// Offset of the CRC in [`Status`].
-pub const STATUS_CRC_AT: usize = 22;
+pub const STATUS_CRC_AT: usize = 29;
 
 /// Offset of `tick` in every cyclic layout (u32, except u16 in [`TorqueCommand`]).
 pub const TICK_AT: usize = 0;
@@ -67,6 +67,9 @@ pub const STATUS_FLAGS_AT: usize = 6;
 pub const STATUS_RX_AT: usize = 8;
 /// Offset of `config_version` in [`Status`].
 pub const STATUS_CONFIG_AT: usize = 20;
+/// Offset of `boot` (u32) in [`Status`]; `safe_reasons` (u16) and `heartbeat_lost` (u8)
+/// follow at +4 and +6.
+pub const STATUS_BOOT_AT: usize = 22;
 
 /// Torque resolution on the wire: one LSB of a [`TorqueCommand`] torque is 0.01 N·m.
 pub const TAU_LSB_NM: f32 = 0.01;
@@ -341,6 +344,9 @@ pub fn emit(msg: &Message, buf: &mut [u8]) -> Result<Option<usize>, WireError> {
             w.put(&m.frames_tx.to_le_bytes())?;
             w.put(&m.errors.to_le_bytes())?;
             w.put(&m.config_version.to_le_bytes())?;
+            w.put(&m.boot.to_le_bytes())?;
+            w.put(&m.safe_reasons.to_le_bytes())?;
+            w.put(&[m.heartbeat_lost])?;
         }
         _ => return Ok(None),
     }
@@ -437,6 +443,9 @@ pub fn parse(kind: MessageKind, payload: &[u8]) -> Result<Message, WireError> {
                 frames_tx: r.u32()?,
                 errors: r.u32()?,
                 config_version: r.u16()?,
+                boot: r.u32()?,
+                safe_reasons: r.u16()?,
+                heartbeat_lost: r.u8()?,
             })
         }
         _ => return Err(WireError::UnknownId),
@@ -457,8 +466,9 @@ const _: () = assert!(DQ_AT + 4 * JOINTS == JOINT_STATE_CRC_AT);
 const _: () = assert!(JOINT_STATE_CRC_AT + E2E_CRC_LEN == JOINT_STATE_LEN);
 const _: () = assert!(TAU_AT + 2 * JOINTS == TORQUE_CRC_AT);
 const _: () = assert!(TORQUE_CRC_AT + E2E_CRC_LEN == TORQUE_LEN);
-const _: () = assert!(STATUS_CONFIG_AT + 2 == STATUS_CRC_AT);
-const _: () = assert!(STATUS_CRC_AT + E2E_CRC_LEN == STATUS_LEN);
+const _: () = assert!(STATUS_CONFIG_AT + 2 == STATUS_BOOT_AT);
+const _: () = assert!(STATUS_BOOT_AT + 4 + 2 + 1 == STATUS_CRC_AT);
+const _: () = assert!(STATUS_CRC_AT + E2E_CRC_LEN + 1 == STATUS_LEN);
 
 #[cfg(test)]
 mod tests {
@@ -577,12 +587,19 @@ mod tests {
             frames_tx: 2,
             errors: 3,
             config_version: 0x0A0B,
+            boot: 0x0403_0201,
+            safe_reasons: 0x0605,
+            heartbeat_lost: 0x07,
         });
-        let mut buf = [0xEEu8; 24];
-        assert_eq!(emit(&m, &mut buf), Ok(Some(24)));
+        let mut buf = [0xEEu8; 32];
+        assert_eq!(emit(&m, &mut buf), Ok(Some(32)));
         assert_eq!(&buf[..8], &[7, 0, 0, 0, 4, 2, 2, 1]);
-        assert_eq!(&buf[STATUS_CONFIG_AT..STATUS_CRC_AT], &[0x0B, 0x0A]);
-        assert_eq!(buf[22..], crc_of(0x204, &buf, 22));
+        assert_eq!(
+            &buf[STATUS_CONFIG_AT..STATUS_CRC_AT],
+            &[0x0B, 0x0A, 1, 2, 3, 4, 5, 6, 7]
+        );
+        assert_eq!(buf[29..31], crc_of(0x204, &buf, 29));
+        assert_eq!(buf[31], 0);
         assert_eq!(parse(MessageKind::Status(NodeRole::Host), &buf), Ok(m));
     }
 

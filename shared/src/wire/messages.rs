@@ -87,6 +87,35 @@ pub mod status_flags {
     pub const TRAJECTORY_LOADED: u16 = 1 << 5;
     /// At least one guide of the library (seed 001) is loaded ([`super::TableKind::Guide`]).
     pub const GUIDES_LOADED: u16 = 1 << 6;
+    /// No validated configuration has been installed since boot: the node holds its safe
+    /// state ([`super::safe_reasons::NOT_CONFIGURED`]).
+    pub const NOT_CONFIGURED: u16 = 1 << 7;
+    /// The node is in its safe state; [`super::Status::safe_reasons`] says why.
+    pub const SAFE_STATE: u16 = 1 << 8;
+    /// The energy tank of the fixtures is low: the fixture wrench is being scaled down.
+    pub const TANK_LOW: u16 = 1 << 9;
+}
+
+/// Bits of [`Status::safe_reasons`]: why a node is in its safe state (0: it is not). Several
+/// can hold at once; the node leaves the safe state only when none does.
+pub mod safe_reasons {
+    /// No validated configuration (and, where the configuration needs one, trajectory
+    /// table) installed since boot.
+    pub const NOT_CONFIGURED: u16 = 1 << 0;
+    /// A watched arm's joint state has been missing (or stale) for the configured number
+    /// of ticks.
+    pub const JOINT_TIMEOUT: u16 = 1 << 1;
+    /// A drive reported `FAULT`, or a joint state came without `VALID`.
+    pub const DRIVE_FAULT: u16 = 1 << 2;
+    /// A joint state was implausible: non-finite, outside the arm's position limits, or
+    /// faster than the arm's velocity limits.
+    pub const IMPLAUSIBLE_STATE: u16 = 1 << 3;
+    /// A control tick came later than the stall bound after the previous one.
+    pub const STALL: u16 = 1 << 4;
+    /// The bus failed: transmit errors, error-passive or bus-off.
+    pub const BUS_FAULT: u16 = 1 << 5;
+    /// The node is shutting down (SIGTERM, exit).
+    pub const SHUTDOWN: u16 = 1 << 6;
 }
 
 /// The 1 kHz tick, controller → all, **in lockstep simulation only** (the simulator drives
@@ -224,7 +253,7 @@ impl NodeState {
 }
 
 /// Status / heartbeat, every node, 100 Hz (controller) or 10 Hz (others). Fixed layout,
-/// 24 bytes, every byte used. Its identifier is `STATUS_BASE + node`.
+/// 32 bytes (31 used). Its identifier is `STATUS_BASE + node`.
 ///
 /// | bytes | field |
 /// |---|---|
@@ -236,7 +265,11 @@ impl NodeState {
 /// | 12..16 | `frames_tx` u32 LE |
 /// | 16..20 | `errors` u32 LE (wire errors of all kinds) |
 /// | 20..22 | `config_version` u16 LE (upload version of the last accepted [`TableKind::Config`] table) |
-/// | 22..24 | end-to-end CRC-16 LE over the identifier and bytes 0..22 ([`crate::wire::e2e_crc16`]) |
+/// | 22..26 | `boot` u32 LE (the node's boot counter) |
+/// | 26..28 | `safe_reasons` u16 LE ([`safe_reasons`]) |
+/// | 28 | `heartbeat_lost` u8 (bit `n`: node `n`'s heartbeat timed out) |
+/// | 29..31 | end-to-end CRC-16 LE over the identifier and bytes 0..29 ([`crate::wire::e2e_crc16`]) |
+/// | 31 | zero padding (non-zero → `TrailingBytes`) |
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
 pub struct Status {
     /// The sending node.
@@ -253,8 +286,16 @@ pub struct Status {
     pub frames_tx: u32,
     /// Wire errors counted (all [`crate::wire::WireError`] kinds).
     pub errors: u32,
-    /// Upload version ([`TableBegin::version`]) of the configuration in force (0: defaults).
+    /// Upload version ([`TableBegin::version`]) of the configuration in force (0: none
+    /// installed since boot).
     pub config_version: u16,
+    /// Boot counter: a node that restarted announces a different value, so a peer notices
+    /// the restart even when it missed the node's silence.
+    pub boot: u32,
+    /// Why the node is in its safe state ([`safe_reasons`]; 0 when it is not).
+    pub safe_reasons: u16,
+    /// Bit `n`: the heartbeat ([`Status`]) of node `n` ([`NodeRole`] index) timed out.
+    pub heartbeat_lost: u8,
 }
 
 /// Controller telemetry, 100 Hz. Postcard, one frame.
@@ -452,8 +493,13 @@ pub enum NackReason {
     DecodeFailed,
     /// Unknown table kind or guide index.
     InvalidKind,
-    /// The controller cannot swap tables now (e.g. a fixture is engaged).
+    /// The controller cannot take the upload now: another upload is in progress.
     Busy,
+    /// A configuration asks for more than the firmware's compiled safety envelope allows
+    /// (a stiffness, force, torque or timeout above its ceiling).
+    OutsideEnvelope,
+    /// The version is not newer than the one of the table in use (versions must increase).
+    StaleVersion,
 }
 
 /// Table rejected; the previous table stays in use.

@@ -7,7 +7,7 @@
 //! |---|---|---|---|
 //! | [`TableKind::Trajectory`] | samples, [`encode_table`] of [`TrajectorySample`]s | [`TRAJECTORY_TABLE_MAX_LEN`] = 7425 B | 133 |
 //! | [`TableKind::Guide`] | samples, [`encode_table`] of [`GuideSample`]s | [`GUIDE_TABLE_MAX_LEN`] = 3329 B | 60 |
-//! | [`TableKind::Config`] | postcard bytes of one [`Config`], [`encode_config`] | [`CONFIG_MAX_LEN`] = 348 B | 7 |
+//! | [`TableKind::Config`] | postcard bytes of one [`Config`], [`encode_config`] | [`CONFIG_MAX_LEN`] = 368 B | 7 |
 //!
 //! A sample table is encoded exactly as postcard encodes a `heapless::Vec` of samples — a
 //! varint sample count followed by the samples (every `f32` as 4 little-endian bytes) — so a
@@ -80,9 +80,9 @@ pub type GuideTable = Vec<GuideSample, GUIDE_CAPACITY>;
 pub const TRAJECTORY_TABLE_MAX_LEN: usize = TrajectoryTable::POSTCARD_MAX_SIZE;
 /// Largest encoded guide table, bytes.
 pub const GUIDE_TABLE_MAX_LEN: usize = GuideTable::POSTCARD_MAX_SIZE;
-/// Largest encoded configuration ([`Config`] as postcard), bytes: 84 `f32` (336 B), 6 `bool`
+/// Largest encoded configuration ([`Config`] as postcard), bytes: 89 `f32` (356 B), 6 `bool`
 /// (6 B), the one-byte tag of `guide_weighting` and the varint `joint_timeout_ticks`
-/// (≤ 5 B). The default configuration takes 344 B.
+/// (≤ 5 B). The default configuration takes 364 B.
 pub const CONFIG_MAX_LEN: usize = Config::POSTCARD_MAX_SIZE;
 
 const fn max(a: usize, b: usize) -> usize {
@@ -91,7 +91,7 @@ const fn max(a: usize, b: usize) -> usize {
 
 /// Bytes a receiver must hold to accept the largest table of every kind: the largest of
 /// [`TRAJECTORY_TABLE_MAX_LEN`] (7425), [`GUIDE_TABLE_MAX_LEN`] (3329) and
-/// [`CONFIG_MAX_LEN`] (348), i.e. 7425 bytes.
+/// [`CONFIG_MAX_LEN`] (368), i.e. 7425 bytes.
 pub const RECEIVER_CAPACITY: usize = max(
     TRAJECTORY_TABLE_MAX_LEN,
     max(GUIDE_TABLE_MAX_LEN, CONFIG_MAX_LEN),
@@ -427,7 +427,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
 
 const _: () = assert!(TRAJECTORY_TABLE_MAX_LEN == 1 + TRAJECTORY_CAPACITY * 116);
 const _: () = assert!(GUIDE_TABLE_MAX_LEN == 1 + GUIDE_CAPACITY * 52);
-const _: () = assert!(CONFIG_MAX_LEN == 84 * 4 + 6 + 1 + 5);
+const _: () = assert!(CONFIG_MAX_LEN == 89 * 4 + 6 + 1 + 5);
 const _: () = assert!(RECEIVER_CAPACITY >= TRAJECTORY_TABLE_MAX_LEN);
 const _: () = assert!(RECEIVER_CAPACITY >= GUIDE_TABLE_MAX_LEN);
 const _: () = assert!(RECEIVER_CAPACITY >= CONFIG_MAX_LEN);
