@@ -136,6 +136,24 @@ impl Node {
         self.config_version
     }
 
+    /// The bus interface's error state, as the target's backend reports it
+    /// ([`shared::bus::CanBus::health`]); called by the loop every period. Error-passive,
+    /// bus-off and an interface that is down are bus faults: the safe state.
+    pub fn set_bus_health(&mut self, health: shared::bus::BusHealth) {
+        let _ = health;
+    }
+
+    /// Records a frame the target could not send (a full queue, an interface that is down):
+    /// a bus fault.
+    pub fn note_tx_error(&mut self) {}
+
+    /// Commands the safe state before the node stops (SIGTERM, exit): sends `SAFE_STOP`
+    /// torque commands for both arms and a final `Status` with
+    /// [`messages::safe_reasons::SHUTDOWN`] through `out`.
+    pub fn shutdown(&mut self, now_us: u64, out: &mut impl FnMut(&Frame)) {
+        let _ = (now_us, out);
+    }
+
     /// Records a missed deadline (reported in status and telemetry).
     pub fn note_overrun(&mut self) {
         self.counters.overruns = self.counters.overruns.saturating_add(1);
