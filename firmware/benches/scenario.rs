@@ -126,6 +126,7 @@ pub fn run(
                 remote: Some(js),
                 input: Some(js),
                 vision: v,
+                hold: 0,
             },
         );
     }

@@ -33,6 +33,7 @@ fn bench(c: &mut Criterion) {
                         remote: Some(js),
                         input: Some(js),
                         vision: &[],
+                        hold: 0,
                     },
                 );
                 black_box(out.tau_remote)

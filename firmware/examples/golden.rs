@@ -106,6 +106,8 @@ fn generate() -> (Header, Vec<TickRecord>) {
         expert_max_age: 0.05,
         expert_fade_tau: 0.02,
         recover_ramp: 0.05,
+        // Low enough that the coupling plus the fixture reach it: the saturation path runs.
+        max_ee_force: 20.0,
         ..Config::default()
     };
     // 32 samples from 5 cm before to 15 cm past the start pose, turning by 0.5 rad.

@@ -28,6 +28,7 @@ use shared::gaussian::product;
 use shared::kinematics::ArmModel;
 
 use crate::config::{Config, ConfigError};
+use crate::envelope::Envelope;
 use crate::guides::{BadGuideIndex, GuideLibrary, GuideTable, MAX_GUIDES};
 use crate::safety;
 use crate::teleop::{self, ArmState};
@@ -80,6 +81,11 @@ pub struct Inputs<'a> {
     pub input: Option<JointState>,
     /// Vision updates, in arrival order.
     pub vision: &'a [VisionInput],
+    /// Reasons from outside the controller to hold the safe state this tick
+    /// ([`shared::wire::messages::safe_reasons`]: not configured, a drive fault, a stall, a bus
+    /// fault, shutdown); 0 for none. The node sets them; the controller adds its own
+    /// (joint-state timeout, implausible state) in [`Status::safe_reasons`].
+    pub hold: u16,
 }
 
 /// Operating mode.
@@ -120,6 +126,12 @@ pub mod flags {
     pub const RAMPING: u32 = 1 << 11;
     /// The library of guides (seed 001) contributed a non-zero weight this tick.
     pub const GUIDES_ACTIVE: u32 = 1 << 12;
+    /// The fixture wrench's rate limit acted (a change is being blended in).
+    pub const SLEW_LIMITED: u32 = 1 << 13;
+    /// The energy tank is low: the fixture wrench is scaled down.
+    pub const TANK_LOW: u32 = 1 << 14;
+    /// A joint state was rejected as implausible (limits, velocity) this tick.
+    pub const JOINT_IMPLAUSIBLE: u32 = 1 << 15;
 }
 
 /// Mode and flags of one tick.
@@ -131,6 +143,11 @@ pub struct Status {
     pub flags: u32,
     /// Wrench ramp factor in [0, 1] (1 in steady operation).
     pub ramp: f32,
+    /// Why the controller is in the safe state ([`shared::wire::messages::safe_reasons`]),
+    /// 0 while running.
+    pub safe_reasons: u16,
+    /// Energy left in the fixtures' tank (J).
+    pub tank: f32,
 }
 
 pub use shared::counters::ControllerCounters as Counters;
@@ -205,6 +222,37 @@ struct ArmChannel {
     last: Option<JointState>,
     missing: u32,
     prev_tau: [f32; 7],
+    /// Ticks the channel stays in fault after an implausible state (counts down on good
+    /// states only).
+    bad_hold: u32,
+}
+
+/// Good joint states in a row an arm needs after an implausible one before the controller
+/// leaves the safe state (then the wrenches ramp in over `recover_ramp`).
+pub const IMPLAUSIBLE_HOLD_TICKS: u32 = 100;
+
+/// Margin beyond the arm model's position limits (rad) before a joint position is
+/// implausible: the drives' own stops let a joint overshoot a little.
+pub const POSITION_MARGIN: f32 = 0.1;
+
+/// Factor on the arm model's velocity limits beyond which a joint velocity is implausible.
+pub const VELOCITY_FACTOR: f32 = 1.5;
+
+use shared::wire::messages::safe_reasons;
+
+/// True when `s` is a state the arm can be in: finite, inside the position limits (with
+/// [`POSITION_MARGIN`]) and below [`VELOCITY_FACTOR`] times the velocity limits.
+fn plausible(limits: &shared::kinematics::JointLimits<f32>, s: &JointState) -> bool {
+    let pos = s.q.iter().enumerate().all(|(i, &q)| {
+        q >= limits.position_min[i] - POSITION_MARGIN
+            && q <= limits.position_max[i] + POSITION_MARGIN
+    });
+    let vel =
+        s.dq.iter()
+            .zip(limits.velocity_max.iter())
+            .all(|(&v, &m)| v.abs() <= m * VELOCITY_FACTOR);
+    // Comparisons are false for NaN, so a non-finite entry fails one of them.
+    pos && vel
 }
 
 /// The fixture controller. All state is inline and fixed-size.
@@ -223,6 +271,12 @@ pub struct Controller {
     mode: Mode,
     ramp: f32,
     counters: Counters,
+    /// The fixture wrench of the last tick after blending, before the tank's scale.
+    w_vf_prev: Vector6<f32>,
+    /// The fixture wrench the arm felt last tick (after the tank's scale), for the tank.
+    w_vf_applied: Vector6<f32>,
+    tank: crate::tank::Tank,
+    env: Envelope,
 }
 
 fn to6(v: &Vector6<f32>) -> [f32; 6] {
@@ -252,6 +306,30 @@ impl Controller {
         remote: ArmModel<f32>,
         input: ArmModel<f32>,
     ) -> Result<Self, ConfigError> {
+        Self::build(cfg, remote, input, Envelope::COMPILED)
+    }
+
+    /// [`Controller::new`] inside another envelope: equation-level tests and benchmarks use
+    /// [`Envelope::UNBOUNDED`] to see the paper's equations without the guards.
+    ///
+    /// # Errors
+    /// As [`Controller::new`].
+    #[cfg(feature = "workloads")]
+    pub fn with_envelope(
+        cfg: Config,
+        remote: ArmModel<f32>,
+        input: ArmModel<f32>,
+        env: Envelope,
+    ) -> Result<Self, ConfigError> {
+        Self::build(cfg, remote, input, env)
+    }
+
+    fn build(
+        cfg: Config,
+        remote: ArmModel<f32>,
+        input: ArmModel<f32>,
+        env: Envelope,
+    ) -> Result<Self, ConfigError> {
         let mut c = Self {
             cfg,
             x_targ: Pose::identity(),
@@ -266,6 +344,10 @@ impl Controller {
             mode: Mode::Safe,
             ramp: 0.0,
             counters: Counters::default(),
+            w_vf_prev: Vector6::zeros(),
+            w_vf_applied: Vector6::zeros(),
+            tank: crate::tank::Tank::new(cfg.tank_capacity),
+            env,
         };
         c.set_config(cfg)?;
         Ok(c)
@@ -279,12 +361,16 @@ impl Controller {
         Self::new(Config::default(), ArmModel::lwr4(), ArmModel::lwr4())
     }
 
-    /// Replaces the configuration after validating it; the old one stays on error.
+    /// Replaces the configuration after validating it and checking it against the
+    /// compiled envelope ([`crate::envelope::check`]); the old one stays on error. The
+    /// fixture wrench blends to what the new configuration gives at `vf_slew_*`.
     ///
     /// # Errors
-    /// [`ConfigError`] naming the bad parameter.
+    /// [`ConfigError`] naming the bad parameter ([`ConfigError::OutsideEnvelope`] for one
+    /// above its ceiling).
     pub fn set_config(&mut self, cfg: Config) -> Result<(), ConfigError> {
         cfg.validate()?;
+        self.env.check(&cfg)?;
         self.x_targ = Pose::from_array(cfg.x_targ).map_err(|_| ConfigError::BadPose("x_targ"))?;
         self.reg = Pose::from_array(cfg.input_to_remote)
             .map_err(|_| ConfigError::BadPose("input_to_remote"))?;
@@ -304,9 +390,10 @@ impl Controller {
         for (arm, lim) in self.arms.iter().zip(self.torque_limit.iter_mut()) {
             let model = &arm.limits().torque_max;
             for i in 0..7 {
-                lim[i] = cfg.max_torque[i].min(model[i]);
+                lim[i] = cfg.max_torque[i].min(model[i]).min(self.env.max_torque[i]);
             }
         }
+        self.tank.set_capacity(cfg.tank_capacity);
         self.cfg = cfg;
         Ok(())
     }
@@ -321,11 +408,20 @@ impl Controller {
         self.mode = Mode::Safe;
         self.ramp = 0.0;
         self.counters = Counters::default();
+        self.w_vf_prev = Vector6::zeros();
+        self.w_vf_applied = Vector6::zeros();
+        self.tank = crate::tank::Tank::new(self.cfg.tank_capacity);
     }
 
     /// The active configuration.
     pub fn config(&self) -> &Config {
         &self.cfg
+    }
+
+    /// The envelope this controller enforces ([`Envelope::COMPILED`] in every product
+    /// build).
+    pub fn envelope(&self) -> &Envelope {
+        &self.env
     }
 
     /// Installs a validated trajectory table (the double buffering of uploads happens in the
@@ -460,17 +556,30 @@ impl Controller {
             .enumerate()
             .take(watched)
         {
+            let limits = *self.arms[i].limits();
             let ch = &mut self.channels[i];
             match js {
-                Some(s) if s.is_finite() => {
+                Some(s) if s.is_finite() && plausible(&limits, &s) => {
                     ch.last = Some(s);
                     ch.missing = 0;
+                    ch.bad_hold = ch.bad_hold.saturating_sub(1);
                 }
                 other => {
-                    if other.is_some() {
-                        self.counters.joints_invalid =
-                            self.counters.joints_invalid.saturating_add(1);
-                        fl |= flags::JOINT_REJECTED;
+                    if let Some(s) = other {
+                        // An implausible state is a sensor or drive fault, not a lost
+                        // frame: the arm goes to the safe state at once, and comes back
+                        // only after IMPLAUSIBLE_HOLD_TICKS good states.
+                        if s.is_finite() {
+                            self.counters.joints_implausible =
+                                self.counters.joints_implausible.saturating_add(1);
+                            fl |= flags::JOINT_IMPLAUSIBLE;
+                        } else {
+                            self.counters.joints_invalid =
+                                self.counters.joints_invalid.saturating_add(1);
+                            fl |= flags::JOINT_REJECTED;
+                        }
+                        ch.bad_hold = IMPLAUSIBLE_HOLD_TICKS;
+                        ch.last = None;
                     }
                     ch.missing = ch.missing.saturating_add(1);
                     fl |= if i == 0 {
@@ -481,12 +590,29 @@ impl Controller {
                 }
             }
         }
-        let fresh = |ch: &ArmChannel| ch.last.is_some() && ch.missing < cfg.joint_timeout_ticks;
-        let healthy = self.channels.iter().take(watched).all(fresh);
+        let timeout = cfg
+            .joint_timeout_ticks
+            .min(self.env.max_joint_timeout_ticks);
+        let fresh = |ch: &ArmChannel| ch.last.is_some() && ch.missing < timeout;
+        let mut reasons = inputs.hold;
+        for ch in self.channels.iter().take(watched) {
+            if ch.bad_hold > 0 {
+                reasons |= safe_reasons::IMPLAUSIBLE_STATE;
+            }
+            if !fresh(ch) {
+                reasons |= safe_reasons::JOINT_TIMEOUT;
+            }
+        }
+        if inputs.hold != 0 {
+            self.counters.held_safe = self.counters.held_safe.saturating_add(1);
+        }
+        let healthy = reasons == 0;
         match (self.mode, healthy) {
             (Mode::Running, false) => {
                 self.mode = Mode::Safe;
                 self.ramp = 0.0;
+                self.w_vf_prev = Vector6::zeros();
+                self.w_vf_applied = Vector6::zeros();
                 self.counters.safe_entries = self.counters.safe_entries.saturating_add(1);
             }
             (Mode::Safe, true) => {
@@ -547,7 +673,7 @@ impl Controller {
             // Safe state: joint damping on fresh data only, nothing else (the input channel
             // not at all in co-manipulation: its torques stay zero).
             for (tgt, ch) in target.iter_mut().zip(self.channels.iter()).take(watched) {
-                if let (true, Some(s)) = (fresh(ch), ch.last) {
+                if let (true, 0, Some(s)) = (fresh(ch), ch.bad_hold, ch.last) {
                     for (t, dq) in tgt.iter_mut().zip(s.dq) {
                         *t = -cfg.safe_damping * dq;
                     }
@@ -555,8 +681,9 @@ impl Controller {
             }
         }
 
-        // 7. Torque guards: non-finite, limits, rate.
-        let max_step = cfg.max_torque_rate * dt;
+        // 7. Torque guards: non-finite, limits, rate (the compiled ceiling bounds the rate
+        // even if a configuration path were wrong).
+        let max_step = cfg.max_torque_rate.min(self.env.max_torque_rate) * dt;
         for (i, tgt) in target.iter().enumerate() {
             let mut t = SVector::<f32, 7>::from_column_slice(tgt);
             if safety::zero_if_nonfinite(&mut t) {
@@ -582,6 +709,8 @@ impl Controller {
             mode: self.mode,
             flags: fl,
             ramp: self.ramp,
+            safe_reasons: if self.mode == Mode::Safe { reasons } else { 0 },
+            tank: self.tank.level(),
         };
         out
     }
@@ -729,6 +858,33 @@ impl Controller {
         if safety::saturate_wrench(&mut w_vf, cfg.max_vf_force, cfg.max_vf_moment) {
             *fl |= flags::VF_SATURATED;
         }
+        // No jumps: whatever changed the fixture wrench (a new table, configuration, guide
+        // or expert, an expert leaving, VisionClear, the ramp-in after the safe state), it
+        // moves towards its new value at no more than the configured rate.
+        let (slew_f, slew_m) = (
+            cfg.vf_slew_force.min(self.env.max_vf_slew_force) * tick.dt,
+            cfg.vf_slew_moment.min(self.env.max_vf_slew_moment) * tick.dt,
+        );
+        if safety::slew_wrench(&mut w_vf, &self.w_vf_prev, slew_f, slew_m) {
+            *fl |= flags::SLEW_LIMITED;
+            self.counters.slew_limited = self.counters.slew_limited.saturating_add(1);
+        }
+        self.w_vf_prev = w_vf;
+        // Passivity: the energy the fixture delivered over the last period (the wrench the
+        // arm felt times its twist) is drawn from the tank; a low tank scales the wrench.
+        let scale = self
+            .tank
+            .step(&self.w_vf_applied, &remote.twist, tick.dt, cfg.tank_low);
+        if scale < 1.0 {
+            *fl |= flags::TANK_LOW;
+            self.counters.tank_limited = self.counters.tank_limited.saturating_add(1);
+        }
+        let mut w_vf = w_vf * scale;
+        // The compiled ceilings hold whatever the configuration says.
+        if safety::saturate_wrench(&mut w_vf, self.env.max_vf_force, self.env.max_vf_moment) {
+            *fl |= flags::VF_SATURATED;
+        }
+        self.w_vf_applied = w_vf * self.ramp;
         tel.w_vf = to6(&w_vf);
 
         // 6. Coupling (eq. (1)), reflection (eq. (2)), τ = Jᵀw.
@@ -749,7 +905,11 @@ impl Controller {
             if safety::zero_if_nonfinite(w) {
                 *fl |= flags::NONFINITE;
             }
-            if safety::saturate_wrench(w, cfg.max_ee_force, cfg.max_ee_moment) {
+            if safety::saturate_wrench(
+                w,
+                cfg.max_ee_force.min(self.env.max_ee_force),
+                cfg.max_ee_moment.min(self.env.max_ee_moment),
+            ) {
                 *fl |= flags::EE_SATURATED;
             }
         }

@@ -31,7 +31,7 @@ use shared::wire::table::TrajectorySample;
 /// The blob's magic bytes.
 pub const MAGIC: [u8; 4] = *b"VFGS";
 /// The blob format version this module reads.
-pub const FORMAT: u16 = 1;
+pub const FORMAT: u16 = 2;
 /// Vision updates one tick record can hold (a camera frame of every expert plus removals).
 pub const MAX_VISION_PER_TICK: usize = MAX_EXPERTS + 8;
 
@@ -176,6 +176,7 @@ pub fn inputs_of(rec: &TickRecord) -> Inputs<'_> {
         remote: rec.remote,
         input: rec.input,
         vision: rec.vision.as_slice(),
+        hold: 0,
     }
 }
 

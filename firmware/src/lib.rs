@@ -12,7 +12,9 @@
 //! | [`teleop`] | coupling and reflection between the arms | eq. (1)–(2) |
 //! | [`guides`] | library of virtual guides: virtual mechanisms from GMR tables, hard/soft weighting | seed 001 eq. (1)–(7), (13)–(23) |
 //! | [`controller`] | the tick: PoE at wrench level, `τ = Jᵀw`, safety | eq. (3), (15)–(16) |
-//! | [`safety`] | non-finite guards, saturation, rate limit | — |
+//! | [`safety`] | non-finite guards, saturation, rate limits | — |
+//! | [`envelope`] | the compiled safety ceilings no configuration can lift | — |
+//! | [`tank`] | the fixtures' energy tank (passivity) | — |
 //! | [`node`] | the controller as a CAN node: wire messages ⇄ ticks, uploads, status | — |
 //! | [`hal`] | the seams to hardware: CAN bus and clock | — |
 //!
@@ -29,6 +31,7 @@ pub mod config {
     pub use shared::config::*;
 }
 pub mod controller;
+pub mod envelope;
 #[cfg(feature = "workloads")]
 pub mod golden;
 pub mod guides;
@@ -37,6 +40,7 @@ pub mod node;
 pub mod safety;
 #[cfg(feature = "workloads")]
 pub mod sweep;
+pub mod tank;
 pub mod teleop;
 pub mod trajectory;
 pub mod vision;

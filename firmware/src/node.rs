@@ -10,13 +10,23 @@
 //!
 //! | message | effect |
 //! |---|---|
-//! | `JointState` | held as the arm's input for the next tick (a newer one replaces it) |
-//! | `VisionExpert` | staged; applied as one batch when the matching `VisionFrameEnd` arrives complete (an incomplete camera frame is discarded and counted — the previous experts keep ageing and fade) |
-//! | `VisionRemove` / `VisionClear` | queued for the next tick |
-//! | `TableBegin/Chunk/Commit` | upload into the receiver's buffer; on a valid commit the decoded table or configuration replaces the active one between two ticks (double buffering: a partial or corrupt upload never touches what is in use); `TableAck` / `TableNack` answer |
+//! | `JointState` | held as the arm's input for the next tick (a newer one replaces it) if it is fresh: its tick newer than the last one of that arm (a duplicate, reordered or replayed state is dropped and counted) and within [`STATE_MAX_AGE_TICKS`] of the node's tick; a state with `FAULT` or without `VALID` is dropped and holds the safe state for [`DRIVE_FAULT_HOLD_TICKS`] |
+//! | `VisionExpert` | staged; applied as one batch when the matching `VisionFrameEnd` arrives complete (an incomplete camera frame is discarded and counted — the previous experts keep ageing and fade) and fresh on the controller clock (stamp newer than the last frame applied, not older than `expert_max_age`, at most [`CLOCK_TOLERANCE_US`] ahead) |
+//! | `VisionRemove` / `VisionClear` | queued for the next tick unless older than the last camera frame applied |
+//! | `Status` of another node | its heartbeat: a node heard once is watched, and its bit in `heartbeat_lost` is set when it stays silent for [`HEARTBEAT_TIMEOUT_US`] |
+//! | `TableBegin/Chunk/Commit` | upload into the receiver's buffer; on a valid commit the decoded table or configuration replaces the active one between two ticks (double buffering: a partial or corrupt upload never touches what is in use); `TableAck` / `TableNack` answer. One upload at a time: a `TableBegin` of another table or version while one is in progress is nacked `Busy`; an upload idle for [`UPLOAD_TIMEOUT_US`] is abandoned. Versions must increase per table (`StaleVersion`); the same version and bytes again is acknowledged without a second swap (a resend after a lost ack). A configuration outside the compiled envelope is nacked `OutsideEnvelope` |
 //! | `TableKind::Guide(i)` upload | `i < MAX_GUIDES`: a valid guide table ([`GuideTable::from_samples`]: ≥ 2 samples, finite, phases non-decreasing in [0, 1], SPD covariances) replaces guide `i` (its phase restarts at the end effector's projection); a **zero-sample table removes guide `i`** (its force fades out); anything else is nacked `DecodeFailed` and the old guide stays |
 //! | `Sync` | remembered; the lockstep loop ticks on it |
 //! | anything malformed | counted in [`Node::wire_counters`], otherwise ignored |
+//!
+//! **Safe until configured.** After boot the node holds its safe state (joint damping only,
+//! `SAFE_STOP`, Status `NOT_CONFIGURED`) until a configuration (and, where it enables the
+//! trajectory fixture, a trajectory table) has been installed: nothing runs on defaults.
+//! The other reasons to hold it ([`messages::safe_reasons`]) are a drive fault, a stall (a tick
+//! later than `stall_bound` after the previous one), a bus fault from the target
+//! ([`Node::set_bus_health`], [`Node::note_tx_error`]) and shutdown ([`Node::shutdown`]);
+//! the controller adds its own (joint-state timeout, implausible state). Status carries the
+//! reasons and the boot counter.
 //!
 //! Each tick sends the two torque commands; every `status_divider` ticks a `Status` and a
 //! `Telemetry` frame, and a `GuideTelemetry` frame (per-guide weight and phase) while any
@@ -37,13 +47,46 @@ use crate::controller::{
 use crate::guides::{GuideTable, MAX_GUIDES};
 use crate::trajectory::TrajectoryTable;
 use crate::vision::MAX_EXPERTS;
+use shared::bus::BusHealth;
 use shared::wire::cov::unpack6;
+use shared::wire::messages::{safe_reasons, tick16, tick16_delta};
 
 /// Largest upload the node accepts (the largest table payload of any kind).
 pub const UPLOAD_CAPACITY: usize = table::RECEIVER_CAPACITY;
 
 /// Vision updates queued for one tick (a full camera frame plus removals).
 const VISION_QUEUE: usize = MAX_EXPERTS * 2;
+
+/// Oldest joint state used, in ticks behind the node's tick: the state of tick `k` answers
+/// the command of tick `k` and is used by tick `k + 1`; a few ticks of transport delay are
+/// tolerated, anything older is stale.
+pub const STATE_MAX_AGE_TICKS: i16 = 3;
+/// Ticks a drive fault (`FAULT`, or no `VALID`) holds the safe state after the last faulty
+/// state: 100 ms at 1 kHz.
+pub const DRIVE_FAULT_HOLD_TICKS: u32 = 100;
+/// Ticks a stall or a bus fault holds the safe state after it cleared.
+pub const FAULT_HOLD_TICKS: u32 = 100;
+/// How far (µs) a camera stamp may lie ahead of the controller clock (clock offset between
+/// the perception PC and the controller, and the frame sent just before the tick's SYNC).
+pub const CLOCK_TOLERANCE_US: u64 = 20_000;
+/// Heartbeat consumer timeout (µs): three periods of the 10 Hz producers (CANopen: the
+/// consumer time must exceed the producer time).
+pub const HEARTBEAT_TIMEOUT_US: u64 = 300_000;
+/// An upload that receives nothing for this long (µs) is abandoned.
+pub const UPLOAD_TIMEOUT_US: u64 = 1_000_000;
+/// Transmit error score at which the node treats its transmit path as failed (like a CAN
+/// controller's TEC: +8 per failed frame, −1 per sent one; 128 is error-passive).
+const TX_ERROR_PASSIVE: u32 = 128;
+
+/// Nodes whose heartbeat can be consumed (`NodeRole` indices 0..5).
+const NODES: usize = 5;
+
+/// Version and CRC of the table in use, per table: versions must increase.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct Installed {
+    version: u16,
+    crc: u32,
+}
 
 /// Events of [`Node::receive`] that a loop may act on.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -85,11 +128,34 @@ pub struct Node {
     status_divider: u32,
     counters: NodeCounters,
     last: Outputs,
+    boot: u32,
+    configured: bool,
+    sync_tick: Option<u32>,
+    last_state_tick: [Option<u16>; 2],
+    drive_fault_hold: [u32; 2],
+    stall_hold: u32,
+    bus_fault_hold: u32,
+    bus_faulty: bool,
+    tx_error_score: u32,
+    shutting_down: bool,
+    last_tick_us: Option<u64>,
+    last_frame_stamp: Option<u64>,
+    last_frame_at: Option<u64>,
+    heartbeat_seen: [Option<u64>; NODES],
+    heartbeat_lost: u8,
+    upload_activity: u64,
+    installed: [Option<Installed>; 2 + MAX_GUIDES],
 }
 
 impl Node {
-    /// A node around `controller`, sending status and telemetry every `status_divider` ticks.
+    /// A node around `controller`, sending status and telemetry every `status_divider` ticks,
+    /// boot counter 0 ([`Node::with_boot`]). It holds its safe state until configured.
     pub fn new(controller: Controller, status_divider: u32) -> Self {
+        Self::with_boot(controller, status_divider, 0)
+    }
+
+    /// [`Node::new`] with the target's boot counter `boot` (announced in every `Status`).
+    pub fn with_boot(controller: Controller, status_divider: u32, boot: u32) -> Self {
         Self {
             controller,
             reasm: Reassembler::default(),
@@ -108,7 +174,84 @@ impl Node {
             status_divider: status_divider.max(1),
             counters: NodeCounters::default(),
             last: Outputs::default(),
+            boot,
+            configured: false,
+            sync_tick: None,
+            last_state_tick: [None; 2],
+            drive_fault_hold: [0; 2],
+            stall_hold: 0,
+            bus_fault_hold: 0,
+            bus_faulty: false,
+            tx_error_score: 0,
+            shutting_down: false,
+            last_tick_us: None,
+            last_frame_stamp: None,
+            last_frame_at: None,
+            heartbeat_seen: [None; NODES],
+            heartbeat_lost: 0,
+            upload_activity: 0,
+            installed: [None; 2 + MAX_GUIDES],
         }
+    }
+
+    /// Installs a configuration compiled into the target, instead of one uploaded: the same
+    /// validation and envelope check as an upload, after which the node counts as
+    /// configured (`config_version` stays 0: nothing was uploaded).
+    ///
+    /// # Errors
+    /// [`crate::config::ConfigError`] as [`Controller::set_config`]; the node stays
+    /// unconfigured.
+    pub fn configure(&mut self, cfg: crate::Config) -> Result<(), crate::config::ConfigError> {
+        self.controller.set_config(cfg)?;
+        self.configured = true;
+        Ok(())
+    }
+
+    /// The boot counter announced in `Status`.
+    pub fn boot(&self) -> u32 {
+        self.boot
+    }
+
+    /// Why the node holds its safe state now ([`messages::safe_reasons`], 0 when running):
+    /// the node's own reasons and the controller's of the last tick.
+    pub fn safe_reasons(&self) -> u16 {
+        self.hold_reasons() | self.last.status.safe_reasons
+    }
+
+    /// True once a configuration (and the trajectory table it needs) is installed.
+    pub fn is_configured(&self) -> bool {
+        self.configured && !self.needs_table()
+    }
+
+    fn needs_table(&self) -> bool {
+        let cfg = self.controller.config();
+        cfg.enable.trajectory && self.controller.table().is_none()
+    }
+
+    /// The node's own reasons to hold the safe state.
+    fn hold_reasons(&self) -> u16 {
+        let mut r = 0;
+        if !self.is_configured() {
+            r |= safe_reasons::NOT_CONFIGURED;
+        }
+        let watched = if self.controller.config().comanipulation {
+            1
+        } else {
+            2
+        };
+        if self.drive_fault_hold.iter().take(watched).any(|&h| h > 0) {
+            r |= safe_reasons::DRIVE_FAULT;
+        }
+        if self.stall_hold > 0 {
+            r |= safe_reasons::STALL;
+        }
+        if self.bus_faulty || self.bus_fault_hold > 0 {
+            r |= safe_reasons::BUS_FAULT;
+        }
+        if self.shutting_down {
+            r |= safe_reasons::SHUTDOWN;
+        }
+        r
     }
 
     /// The controller.
@@ -139,19 +282,53 @@ impl Node {
     /// The bus interface's error state, as the target's backend reports it
     /// ([`shared::bus::CanBus::health`]); called by the loop every period. Error-passive,
     /// bus-off and an interface that is down are bus faults: the safe state.
-    pub fn set_bus_health(&mut self, health: shared::bus::BusHealth) {
-        let _ = health;
+    pub fn set_bus_health(&mut self, health: BusHealth) {
+        let faulty = health.is_fault();
+        if faulty && !self.bus_faulty {
+            self.counters.bus_faults = self.counters.bus_faults.saturating_add(1);
+        }
+        if self.bus_faulty && !faulty {
+            self.bus_fault_hold = FAULT_HOLD_TICKS;
+        }
+        self.bus_faulty = faulty || self.tx_error_score >= TX_ERROR_PASSIVE;
     }
 
-    /// Records a frame the target could not send (a full queue, an interface that is down):
-    /// a bus fault.
-    pub fn note_tx_error(&mut self) {}
+    /// Records a frame the target could not send (a full queue, an interface that is down).
+    /// Like a CAN controller's transmit error counter, each failure adds 8 and each frame sent
+    /// takes 1 off; at 128 (sixteen failures in a row) the transmit path counts as failed —
+    /// a bus fault — until the score has come down again.
+    pub fn note_tx_error(&mut self) {
+        // +9: `send` already took one off for this frame.
+        self.tx_error_score = self
+            .tx_error_score
+            .saturating_add(9)
+            .min(2 * TX_ERROR_PASSIVE);
+        if self.tx_error_score >= TX_ERROR_PASSIVE && !self.bus_faulty {
+            self.bus_faulty = true;
+            self.counters.bus_faults = self.counters.bus_faults.saturating_add(1);
+        }
+    }
 
     /// Commands the safe state before the node stops (SIGTERM, exit): sends `SAFE_STOP`
-    /// torque commands for both arms and a final `Status` with
-    /// [`messages::safe_reasons::SHUTDOWN`] through `out`.
+    /// torque commands (zero torque) for both arms and a `Status` with
+    /// [`messages::safe_reasons::SHUTDOWN`] through `out`. Ticks after it stay safe.
     pub fn shutdown(&mut self, now_us: u64, out: &mut impl FnMut(&Frame)) {
-        let _ = (now_us, out);
+        let _ = now_us;
+        self.shutting_down = true;
+        for arm in [Arm::Remote, Arm::Input] {
+            let m = Message::TorqueCommand(messages::TorqueCommand {
+                arm,
+                tick: tick16(self.tick),
+                tau: [0.0; 7],
+                flags: messages::torque_flags::SAFE_STOP,
+            });
+            self.send(&m, out);
+        }
+        let mut st = self.status(&self.last.clone());
+        st.state = NodeState::SafeState;
+        st.flags |= status_flags::SAFE_STATE;
+        st.safe_reasons |= safe_reasons::SHUTDOWN;
+        self.send(&Message::Status(st), out);
     }
 
     /// Records a missed deadline (reported in status and telemetry).
@@ -168,6 +345,52 @@ impl Node {
             n += 1;
         });
         self.counters.frames_tx = self.counters.frames_tx.saturating_add(n);
+        self.tx_error_score = self.tx_error_score.saturating_sub(n);
+        if self.tx_error_score < TX_ERROR_PASSIVE / 2 && self.bus_faulty {
+            // The transmit path recovered (the backend's own health is re-read every period
+            // through `set_bus_health`, which sets the fault again if it persists).
+            self.bus_faulty = false;
+            self.bus_fault_hold = FAULT_HOLD_TICKS;
+        }
+    }
+
+    /// Whether a joint state of `arm` for tick `t` is fresh: newer than the last one of that
+    /// arm and within [`STATE_MAX_AGE_TICKS`] of the node's tick (one tick ahead allowed: the
+    /// SYNC of that tick may have been lost).
+    fn state_is_fresh(&self, i: usize, t: u16) -> bool {
+        let newer = match self.last_state_tick.get(i).copied().flatten() {
+            Some(last) => tick16_delta(t, last) > 0,
+            None => true,
+        };
+        let reference = tick16(self.sync_tick.unwrap_or(self.tick));
+        let age = tick16_delta(reference, t);
+        newer && (-1..=STATE_MAX_AGE_TICKS).contains(&age)
+    }
+
+    /// Whether a camera frame of `stamp` is fresh at `now_us`: newer than the last frame
+    /// applied, not older than `expert_max_age`, not further ahead than the clock tolerance.
+    fn frame_is_fresh(&self, stamp: u64, now_us: u64) -> bool {
+        let max_age = self
+            .controller
+            .config()
+            .expert_max_age
+            .min(self.controller.envelope().max_expert_age);
+        let max_age_us = (max_age * 1e6) as u64;
+        let newer = self.last_frame_stamp.is_none_or(|last| stamp > last);
+        newer
+            && now_us.saturating_sub(stamp) <= max_age_us
+            && stamp <= now_us.saturating_add(CLOCK_TOLERANCE_US)
+    }
+
+    /// Abandons an upload that has been idle for [`UPLOAD_TIMEOUT_US`].
+    fn expire_upload(&mut self, now_us: u64) {
+        if self.upload.pending().is_some()
+            && now_us.saturating_sub(self.upload_activity) > UPLOAD_TIMEOUT_US
+        {
+            self.upload.abort();
+            self.upload_kind = None;
+            self.counters.uploads_timed_out = self.counters.uploads_timed_out.saturating_add(1);
+        }
     }
 
     /// Takes one received frame at time `now_us`; `out` sends any immediate answer (table
@@ -185,6 +408,20 @@ impl Node {
                     Arm::Remote => 0,
                     Arm::Input => 1,
                 };
+                let t = tick16(s.tick);
+                if !self.state_is_fresh(i, t) {
+                    self.counters.states_stale = self.counters.states_stale.saturating_add(1);
+                    return Event::None;
+                }
+                self.last_state_tick[i] = Some(t);
+                let ok = s.flags & messages::joint_flags::VALID != 0
+                    && s.flags & messages::joint_flags::FAULT == 0;
+                if !ok {
+                    self.counters.states_faulty = self.counters.states_faulty.saturating_add(1);
+                    self.drive_fault_hold[i] = DRIVE_FAULT_HOLD_TICKS;
+                    self.pending[i] = None;
+                    return Event::None;
+                }
                 self.pending[i] = Some((s.tick, JointState { q: s.q, dq: s.dq }));
                 // In co-manipulation (seed 001) there is no input device: the remote arm's
                 // state alone completes a tick (`Config::comanipulation`).
@@ -197,10 +434,25 @@ impl Node {
                     _ => Event::None,
                 }
             }
-            Message::Sync(s) => Event::Sync {
-                tick: s.tick,
-                time_us: s.time_us,
-            },
+            Message::Sync(s) => {
+                // Lockstep: the simulator's tick is the node's (a restarted node joins the
+                // run at the simulator's tick, not at 0).
+                self.sync_tick = Some(s.tick);
+                Event::Sync {
+                    tick: s.tick,
+                    time_us: s.time_us,
+                }
+            }
+            Message::Status(st) => {
+                if st.node == NodeRole::Controller {
+                    // Another controller on this bus: not a heartbeat this node consumes.
+                    self.counters.ignored = self.counters.ignored.saturating_add(1);
+                } else if let Some(seen) = self.heartbeat_seen.get_mut(usize::from(st.node.index()))
+                {
+                    *seen = Some(now_us);
+                }
+                Event::None
+            }
             Message::VisionExpert(e) => {
                 if self.staged_stamp != Some(e.stamp_us) {
                     if !self.staged.is_empty() {
@@ -226,7 +478,13 @@ impl Node {
                         .enumerate()
                         .all(|(i, e)| usize::from(e.seq) == i);
                 let room = VISION_QUEUE - self.queue.len() >= self.staged.len();
-                if complete && room {
+                let fresh = self.frame_is_fresh(end.stamp_us, now_us);
+                if complete && !fresh {
+                    self.counters.vision_frames_stale =
+                        self.counters.vision_frames_stale.saturating_add(1);
+                } else if complete && room {
+                    self.last_frame_stamp = Some(end.stamp_us);
+                    self.last_frame_at = Some(now_us);
                     for e in &self.staged {
                         let _ = self.queue.push(VisionInput::Upsert {
                             id: e.id,
@@ -244,15 +502,42 @@ impl Node {
                 Event::None
             }
             Message::VisionRemove(r) => {
-                let _ = self.queue.push(VisionInput::Remove { id: r.id });
+                if self.last_frame_stamp.is_some_and(|last| r.stamp_us < last) {
+                    self.counters.vision_frames_stale =
+                        self.counters.vision_frames_stale.saturating_add(1);
+                } else {
+                    let _ = self.queue.push(VisionInput::Remove { id: r.id });
+                }
                 Event::None
             }
-            Message::VisionClear(_) => {
-                self.queue.clear();
-                let _ = self.queue.push(VisionInput::Clear);
+            Message::VisionClear(c) => {
+                if self.last_frame_stamp.is_some_and(|last| c.stamp_us < last) {
+                    self.counters.vision_frames_stale =
+                        self.counters.vision_frames_stale.saturating_add(1);
+                } else {
+                    self.queue.clear();
+                    let _ = self.queue.push(VisionInput::Clear);
+                }
                 Event::None
             }
             Message::TableBegin(b) => {
+                self.expire_upload(now_us);
+                let busy = self
+                    .upload
+                    .pending_begin()
+                    .is_some_and(|p| (p.kind, p.version) != (b.kind, b.version));
+                if busy {
+                    self.counters.uploads_busy = self.counters.uploads_busy.saturating_add(1);
+                    let n = TableNack {
+                        version: b.version,
+                        reason: NackReason::Busy,
+                    };
+                    self.counters.uploads_rejected =
+                        self.counters.uploads_rejected.saturating_add(1);
+                    self.send(&Message::TableNack(n), out);
+                    return Event::None;
+                }
+                self.upload_activity = now_us;
                 match self.upload.begin(&b) {
                     Ok(()) => self.upload_kind = Some(b.kind),
                     Err(n) => self.nack(n, out),
@@ -260,12 +545,16 @@ impl Node {
                 Event::None
             }
             Message::TableChunk(c) => {
+                self.expire_upload(now_us);
+                self.upload_activity = now_us;
                 if let Err(n) = self.upload.chunk(&c) {
                     self.nack(n, out);
                 }
                 Event::None
             }
             Message::TableCommit(c) => {
+                self.expire_upload(now_us);
+                self.upload_activity = now_us;
                 self.commit(&c, out);
                 Event::None
             }
@@ -281,12 +570,39 @@ impl Node {
         self.send(&Message::TableNack(n), out);
     }
 
+    fn slot(kind: TableKind) -> usize {
+        match kind {
+            TableKind::Config => 0,
+            TableKind::Trajectory => 1,
+            TableKind::Guide(i) => 2 + usize::from(i),
+        }
+    }
+
     fn commit(&mut self, c: &messages::TableCommit, out: &mut impl FnMut(&Frame)) {
+        let crc = self.upload.pending_begin().map_or(0, |b| b.crc32);
         let (ack, bytes) = match self.upload.commit(c) {
             Ok(x) => x,
             Err(n) => return self.nack(n, out),
         };
         let version = ack.version;
+        let slot = Self::slot(ack.kind);
+        match self.installed.get(slot).copied().flatten() {
+            // The same table again (its ack was lost): acknowledge, do not swap twice.
+            Some(i) if i.version == version && i.crc == crc => {
+                self.send(&Message::TableAck(ack), out);
+                return;
+            }
+            Some(i) if version <= i.version => {
+                return self.nack(
+                    TableNack {
+                        version,
+                        reason: NackReason::StaleVersion,
+                    },
+                    out,
+                );
+            }
+            _ => {}
+        }
         let result = match ack.kind {
             TableKind::Trajectory => {
                 self.samples.clear();
@@ -302,23 +618,28 @@ impl Node {
                     Err(_) => Err(NackReason::DecodeFailed),
                 }
             }
-            TableKind::Config => match table::decode_config(bytes) {
-                Ok(cfg) => match self.controller.set_config(cfg) {
-                    Ok(()) => {
-                        self.config_version = version;
-                        self.config_rejected = false;
-                        Ok(())
-                    }
-                    Err(_) => {
-                        self.config_rejected = true;
-                        Err(NackReason::DecodeFailed)
-                    }
-                },
-                Err(_) => {
-                    self.config_rejected = true;
-                    Err(NackReason::DecodeFailed)
+            TableKind::Config => {
+                let r = match table::decode_config(bytes) {
+                    Ok(cfg) => match self.controller.set_config(cfg) {
+                        Ok(()) => {
+                            self.config_version = version;
+                            self.configured = true;
+                            Ok(())
+                        }
+                        Err(crate::config::ConfigError::OutsideEnvelope(_)) => {
+                            Err(NackReason::OutsideEnvelope)
+                        }
+                        Err(_) => Err(NackReason::DecodeFailed),
+                    },
+                    Err(_) => Err(NackReason::DecodeFailed),
+                };
+                self.config_rejected = r.is_err();
+                if r.is_err() {
+                    self.counters.configs_rejected =
+                        self.counters.configs_rejected.saturating_add(1);
                 }
-            },
+                r
+            }
             TableKind::Guide(i) => commit_guide(
                 &mut self.controller,
                 &mut self.guide_samples,
@@ -329,6 +650,9 @@ impl Node {
         };
         match result {
             Ok(()) => {
+                if let Some(i) = self.installed.get_mut(slot) {
+                    *i = Some(Installed { version, crc });
+                }
                 self.counters.uploads_ok = self.counters.uploads_ok.saturating_add(1);
                 self.send(&Message::TableAck(ack), out);
             }
@@ -339,7 +663,35 @@ impl Node {
     /// Runs one control tick at `now_us` with the joint states and vision updates received
     /// since the last one, and sends its frames through `out`.
     pub fn tick(&mut self, now_us: u64, out: &mut impl FnMut(&Frame)) -> &Outputs {
-        self.tick = self.tick.wrapping_add(1);
+        self.tick = match self.sync_tick.take() {
+            Some(t) => t,
+            None => self.tick.wrapping_add(1),
+        };
+        // The loop's own period: a tick later than the stall bound after the previous one
+        // means the loop (or its clock source) stalled.
+        let bound = self
+            .controller
+            .config()
+            .stall_bound
+            .min(self.controller.envelope().max_stall_bound);
+        if let Some(prev) = self.last_tick_us
+            && now_us.saturating_sub(prev) > (bound * 1e6) as u64
+        {
+            self.counters.stalls = self.counters.stalls.saturating_add(1);
+            self.stall_hold = FAULT_HOLD_TICKS;
+        } else {
+            self.stall_hold = self.stall_hold.saturating_sub(1);
+        }
+        self.last_tick_us = Some(now_us);
+        for h in self.drive_fault_hold.iter_mut() {
+            *h = h.saturating_sub(1);
+        }
+        if !self.bus_faulty {
+            self.bus_fault_hold = self.bus_fault_hold.saturating_sub(1);
+        }
+        self.expire_upload(now_us);
+        self.watch_heartbeats(now_us);
+        let hold = self.hold_reasons();
         let take = |p: &mut Option<(u32, JointState)>| p.take().map(|(_, s)| s);
         let remote = take(&mut self.pending[0]);
         let input = take(&mut self.pending[1]);
@@ -349,6 +701,7 @@ impl Node {
                 remote,
                 input,
                 vision: &self.queue,
+                hold,
             },
         );
         self.queue.clear();
@@ -368,7 +721,7 @@ impl Node {
         ] {
             let m = Message::TorqueCommand(messages::TorqueCommand {
                 arm,
-                tick: self.tick as _,
+                tick: tick16(self.tick),
                 tau,
                 flags: tflags,
             });
@@ -387,10 +740,56 @@ impl Node {
         &self.last
     }
 
+    /// Heartbeat consumer: a node heard once is watched; its bit is set while it has been
+    /// silent for longer than [`HEARTBEAT_TIMEOUT_US`].
+    fn watch_heartbeats(&mut self, now_us: u64) {
+        let mut lost = 0u8;
+        for (n, seen) in self.heartbeat_seen.iter().enumerate() {
+            if let Some(t) = seen
+                && now_us.saturating_sub(*t) > HEARTBEAT_TIMEOUT_US
+            {
+                lost |= 1 << n;
+            }
+        }
+        let newly = lost & !self.heartbeat_lost;
+        self.counters.heartbeats_lost = self
+            .counters
+            .heartbeats_lost
+            .saturating_add(newly.count_ones());
+        self.heartbeat_lost = lost;
+    }
+
+    /// True when the vision fixture is on and no fresh camera frame has been applied within
+    /// `expert_max_age`.
+    fn vision_stale(&self) -> bool {
+        let cfg = self.controller.config();
+        let max_age_us = (cfg
+            .expert_max_age
+            .min(self.controller.envelope().max_expert_age)
+            * 1e6) as u64;
+        cfg.enable.vision
+            && self
+                .last_frame_at
+                .is_none_or(|t| self.last_tick_us.unwrap_or(t).saturating_sub(t) > max_age_us)
+    }
+
     fn status(&self, o: &Outputs) -> messages::Status {
         let mut f = 0u16;
-        if o.status.mode == Mode::Safe {
+        let reasons = self.hold_reasons() | o.status.safe_reasons;
+        if o.status.safe_reasons & safe_reasons::JOINT_TIMEOUT != 0 {
             f |= status_flags::JOINT_STATE_TIMEOUT;
+        }
+        if !self.is_configured() {
+            f |= status_flags::NOT_CONFIGURED;
+        }
+        if o.status.mode == Mode::Safe {
+            f |= status_flags::SAFE_STATE;
+        }
+        if o.status.flags & flags::TANK_LOW != 0 {
+            f |= status_flags::TANK_LOW;
+        }
+        if self.vision_stale() {
+            f |= status_flags::VISION_STALE;
         }
         if self.config_rejected {
             f |= status_flags::CONFIG_REJECTED;
@@ -420,9 +819,13 @@ impl Node {
             frames_tx: self.counters.frames_tx,
             errors,
             config_version: self.config_version,
-            boot: 0,
-            safe_reasons: 0,
-            heartbeat_lost: 0,
+            boot: self.boot,
+            safe_reasons: if o.status.mode == Mode::Safe {
+                reasons
+            } else {
+                0
+            },
+            heartbeat_lost: self.heartbeat_lost,
         }
     }
 
@@ -496,6 +899,7 @@ impl Node {
             assistance,
             active,
             overruns: self.counters.overruns.min(u32::from(u16::MAX)) as u16,
+            tank: o.status.tank,
         }
     }
 }

@@ -33,6 +33,24 @@ pub fn saturate_wrench(w: &mut Vector6<f32>, max_force: f32, max_moment: f32) ->
     hit
 }
 
+/// Moves the force part and the moment part of `w` from `prev` towards their values in `w`
+/// by at most `max_force` and `max_moment` (norms of the change, direction kept). Returns
+/// true if it limited either.
+pub fn slew_wrench(
+    w: &mut Vector6<f32>,
+    prev: &Vector6<f32>,
+    max_force: f32,
+    max_moment: f32,
+) -> bool {
+    let mut d = *w - *prev;
+    if saturate_wrench(&mut d, max_force, max_moment) {
+        *w = *prev + d;
+        true
+    } else {
+        false
+    }
+}
+
 /// `x` limited to `[lo, hi]` without a panic path: `f32::clamp` asserts `lo <= hi` (and
 /// neither NaN), which the optimiser cannot prove for run-time bounds, and that assertion is a
 /// panic reachable from the tick (the `vf-nopanic` link check finds it). Same results as

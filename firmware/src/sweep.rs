@@ -146,9 +146,13 @@ impl Scenario {
             x_targ: x_targ.to_array(),
             // Odd variants: experts fade 5 ms after each frame (the fade path is paid),
             // and are never dropped within the scenario.
-            expert_max_age: if stale { 0.005 } else { 1e6 },
+            expert_max_age: if stale {
+                0.005
+            } else {
+                crate::envelope::MAX_EXPERT_AGE
+            },
             expert_fade_tau: 0.1,
-            recover_ramp: 0.002,
+            recover_ramp: crate::envelope::MIN_RECOVER_RAMP,
             ..Config::default()
         };
         // The configuration above is valid; `None` rather than a panic keeps this module
@@ -269,6 +273,7 @@ impl Scenario {
             remote: Some(remote_joints(self.variant, k)),
             input: Some(input_joints(self.variant, k)),
             vision: self.vision(k),
+            hold: 0,
         }
     }
 
@@ -285,6 +290,7 @@ impl Scenario {
                 remote: Some(remote_joints(variant, k)),
                 input: Some(input_joints(variant, k)),
                 vision: self.vision(k),
+                hold: 0,
             };
             if k < WARMUP {
                 let _ = c.step(Self::now_us(k), &inputs);

@@ -5,6 +5,7 @@
 //! arm and end in the safe state (the watchdog of the teleoperation mode is unchanged).
 
 use firmware::controller::{Mode, flags};
+use firmware::envelope::Envelope;
 use firmware::guides::GuideTable;
 use firmware::{Config, Controller, FixtureEnable, GuideWeighting, Inputs, JointState};
 use nalgebra::{SVector, Vector3, Vector6};
@@ -21,6 +22,10 @@ fn cfg(comanipulation: bool) -> Config {
         guide_fade: 0.0,
         recover_ramp: 0.0,
         max_torque_rate: 1e9,
+        // The equations without blending and without the tank (Envelope::UNBOUNDED).
+        vf_slew_force: 1e30,
+        vf_slew_moment: 1e30,
+        tank_capacity: 1e30,
         ..Config::default()
     }
 }
@@ -46,7 +51,7 @@ fn rail() -> GuideTable {
 
 fn run(c: Config, ticks: u64) -> (Controller, firmware::Outputs) {
     let m = ArmModel::lwr4();
-    let mut ctl = Controller::new(c, m, m).unwrap();
+    let mut ctl = Controller::with_envelope(c, m, m, Envelope::UNBOUNDED).unwrap();
     ctl.set_guide(0, rail()).unwrap();
     let mut out = firmware::Outputs::default();
     for k in 0..ticks {
@@ -59,6 +64,7 @@ fn run(c: Config, ticks: u64) -> (Controller, firmware::Outputs) {
                 }),
                 input: None,
                 vision: &[],
+                hold: 0,
             },
         );
     }
@@ -116,7 +122,7 @@ fn without_the_flag_a_missing_input_device_is_the_safe_state() {
 #[test]
 fn comanipulation_keeps_the_remote_watchdog() {
     let m = ArmModel::lwr4();
-    let mut ctl = Controller::new(cfg(true), m, m).unwrap();
+    let mut ctl = Controller::with_envelope(cfg(true), m, m, Envelope::UNBOUNDED).unwrap();
     let js = Some(JointState {
         q: Q0,
         dq: [0.0; 7],
@@ -128,6 +134,7 @@ fn comanipulation_keeps_the_remote_watchdog() {
                 remote: js,
                 input: None,
                 vision: &[],
+                hold: 0,
             },
         );
         assert_eq!(o.status.mode, Mode::Running);
@@ -151,20 +158,28 @@ fn node_completes_a_tick_on_the_remote_state_alone_in_comanipulation() {
 
     for comanipulation in [true, false] {
         let m = ArmModel::lwr4();
-        let mut node = Node::new(Controller::new(cfg(comanipulation), m, m).unwrap(), 1);
+        let mut node = Node::new(
+            Controller::with_envelope(cfg(comanipulation), m, m, Envelope::UNBOUNDED).unwrap(),
+            1,
+        );
         let mut enc = Encoder::new();
         let mut frames = Vec::new();
-        enc.encode(
-            &Message::JointState(WireState {
+        // The SYNC of tick 7 makes a state of tick 7 fresh (lockstep).
+        for msg in [
+            Message::Sync(shared::wire::messages::Sync {
+                tick: 7,
+                time_us: 7000,
+            }),
+            Message::JointState(WireState {
                 arm: shared::wire::Arm::Remote,
                 tick: 7,
                 q: Q0,
                 dq: [0.0; 7],
-                flags: 0,
+                flags: shared::wire::messages::joint_flags::VALID,
             }),
-            &mut |f: Frame| frames.push(f),
-        )
-        .unwrap();
+        ] {
+            enc.encode(&msg, &mut |f: Frame| frames.push(f)).unwrap();
+        }
         let mut last = Event::None;
         for f in &frames {
             last = node.receive(f, 0, &mut |_: &Frame| {});

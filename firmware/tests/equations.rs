@@ -2,6 +2,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read like the equations
 
 use firmware::config::Config;
+use firmware::envelope::Envelope;
 use firmware::vision::{self, ExpertSet};
 use firmware::{Controller, FixtureEnable, Inputs, JointState, VisionInput};
 use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
@@ -15,6 +16,7 @@ fn arms(remote: Option<JointState>, input: Option<JointState>) -> Inputs<'static
         remote,
         input,
         vision: &[],
+        hold: 0,
     }
 }
 
@@ -261,7 +263,7 @@ fn controller_fuses_vision_and_trajectory() {
         max_torque_rate: 1e9,
         ..Config::default()
     };
-    let mut c = Controller::new(cfg, model, model).unwrap();
+    let mut c = Controller::with_envelope(cfg, model, model, Envelope::UNBOUNDED).unwrap();
     // Trajectory table: two samples 3 cm off in x, covariance 10⁴× the vision one.
     let off = |dz: f32| {
         let mut a = x_ee.to_array();
@@ -287,6 +289,7 @@ fn controller_fuses_vision_and_trajectory() {
         remote: Some(js),
         input: Some(js),
         vision: &vision_in,
+        hold: 0,
     };
     let out = c.step(0, &inputs);
     assert_eq!(out.status.mode, firmware::Mode::Running, "{:?}", out.status);
@@ -325,7 +328,7 @@ fn coupling_pulls_remote_towards_input_and_reflects_opposite() {
         max_torque_rate: 1e9,
         ..Config::default()
     };
-    let mut c = Controller::new(cfg, model, model).unwrap();
+    let mut c = Controller::with_envelope(cfg, model, model, Envelope::UNBOUNDED).unwrap();
     let st = |q| JointState { q, dq: [0.0; 7] };
     let out = c.step(0, &arms(Some(st(q_r)), Some(st(q_i))));
     let dx = model.fk(&q_r).log(&model.fk(&q_i));

@@ -33,10 +33,13 @@ fn golden_scenario_exercises_every_path() {
         (RAMPING, "ramping"),
         (EE_SATURATED, "ee saturated"),
         (RATE_LIMITED, "rate limited"),
+        (SLEW_LIMITED, "fixture blending"),
     ] {
         assert_ne!(s.flags_seen & f, 0, "the golden scenario never hit: {name}");
     }
-    assert!(s.running_ticks > 300 && s.running_ticks < s.ticks);
+    // A non-finite joint state holds the safe state for IMPLAUSIBLE_HOLD_TICKS (100): the
+    // scenario still runs most of its 400 ticks.
+    assert!(s.running_ticks > 250 && s.running_ticks < s.ticks);
 }
 
 #[test]

@@ -9,6 +9,7 @@
 #![allow(clippy::needless_range_loop)] // index loops read like the equations
 
 use firmware::controller::flags;
+use firmware::envelope::Envelope;
 use firmware::guides::{GuideError, GuideTable, MAX_GUIDES};
 use firmware::node::Node;
 use firmware::{Config, Controller, FixtureEnable, GuideWeighting, Inputs, JointState};
@@ -34,6 +35,10 @@ fn cfg(weighting: GuideWeighting) -> Config {
         guide_fade: 0.0,
         recover_ramp: 0.0,
         max_torque_rate: 1e9,
+        // The equations without blending and without the tank (Envelope::UNBOUNDED).
+        vf_slew_force: 1e30,
+        vf_slew_moment: 1e30,
+        tank_capacity: 1e30,
         ..Config::default()
     }
 }
@@ -65,7 +70,7 @@ fn line(a: Vector3<f32>, b: Vector3<f32>, n: usize, cov: Matrix3<f32>) -> Vec<Gu
 
 fn controller(c: Config) -> Controller {
     let m = ArmModel::lwr4();
-    Controller::new(c, m, m).unwrap()
+    Controller::with_envelope(c, m, m, Envelope::UNBOUNDED).unwrap()
 }
 
 fn step(c: &mut Controller, k: u64, js: Option<JointState>) -> firmware::Outputs {
@@ -75,6 +80,7 @@ fn step(c: &mut Controller, k: u64, js: Option<JointState>) -> firmware::Outputs
             remote: js,
             input: Some(st(Q0, [0.0; 7])),
             vision: &[],
+            hold: 0,
         },
     )
 }
@@ -470,16 +476,20 @@ struct Bus {
     enc: Encoder,
     rx: Reassembler<4>,
     now: u64,
+    ticks: u32,
     got: Vec<Message>,
 }
 
 impl Bus {
     fn new(c: Config) -> Self {
+        let mut node = Node::new(controller(c), 1);
+        node.configure(c).unwrap();
         Self {
-            node: Node::new(controller(c), 1),
+            node,
             enc: Encoder::new(),
             rx: Reassembler::default(),
             now: 0,
+            ticks: 0,
             got: Vec::new(),
         }
     }
@@ -520,15 +530,14 @@ impl Bus {
 
     fn tick(&mut self) -> firmware::Outputs {
         self.now += 1000;
-        let tick = self.node.last_outputs().status.mode; // keep the borrow short
-        let _ = tick;
+        // The drives answer the node's last command (tick `ticks`), valid and fresh.
         for arm in shared::wire::Arm::ALL {
             let m = Message::JointState(shared::wire::messages::JointState {
                 arm,
-                tick: 0,
+                tick: self.ticks,
                 q: Q0,
                 dq: [0.0; 7],
-                flags: 0,
+                flags: shared::wire::messages::joint_flags::VALID,
             });
             self.deliver(&m);
         }
@@ -539,6 +548,7 @@ impl Bus {
             .clone();
         self.got.clear();
         self.collect(&out);
+        self.ticks += 1;
         o
     }
 }

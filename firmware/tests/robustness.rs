@@ -107,6 +107,7 @@ fn check(cfg: &Config, model: &ArmModel<f32>, ticks: &[Tick]) -> Result<(), Test
                 remote: t.remote,
                 input: t.input,
                 vision: &t.vision,
+                hold: 0,
             },
         );
         let max_step = cfg.max_torque_rate * 4.0 * cfg.period * (1.0 + 1e-5);
@@ -150,14 +151,35 @@ proptest! {
     #[test]
     fn step_is_bounded_with_aggressive_gains(ticks in prop::collection::vec(tick(), 1..60)) {
         let model = ArmModel::<f32>::lwr4();
+        // The most a configuration from the bus may ask for: every gain and limit at its
+        // compiled ceiling.
+        use firmware::envelope as env;
+        let (lin, rot) = (env::MAX_STIFFNESS_LIN, env::MAX_STIFFNESS_ROT);
+        let k = [lin, lin, lin, rot, rot, rot];
         let cfg = Config {
-            k_vs: [1e6; 6],
-            k_pb: [1e6; 6],
-            k_couple: [1e6; 6],
-            d_couple: [1e5; 6],
-            alpha: 10.0,
+            k_vs: k,
+            k_pb: k,
+            k_couple: k,
+            d_couple: [
+                env::MAX_DAMPING_LIN,
+                env::MAX_DAMPING_LIN,
+                env::MAX_DAMPING_LIN,
+                env::MAX_DAMPING_ROT,
+                env::MAX_DAMPING_ROT,
+                env::MAX_DAMPING_ROT,
+            ],
+            alpha: env::MAX_ALPHA,
             reflect_vf: true,
-            recover_ramp: 0.0,
+            recover_ramp: env::MIN_RECOVER_RAMP,
+            max_vf_force: env::MAX_VF_FORCE,
+            max_vf_moment: env::MAX_VF_MOMENT,
+            max_ee_force: env::MAX_EE_FORCE,
+            max_ee_moment: env::MAX_EE_MOMENT,
+            max_torque: env::MAX_TORQUE,
+            max_torque_rate: env::MAX_TORQUE_RATE,
+            vf_slew_force: env::MAX_VF_SLEW_FORCE,
+            vf_slew_moment: env::MAX_VF_SLEW_MOMENT,
+            tank_capacity: env::MAX_TANK,
             ..Config::default()
         };
         check(&cfg, &model, &ticks)?;
@@ -189,6 +211,7 @@ fn capacity_overflow_is_counted() {
             remote: Some(js),
             input: Some(js),
             vision: &v,
+            hold: 0,
         },
     );
     assert_eq!(c.experts().len(), MAX_EXPERTS);
@@ -212,6 +235,7 @@ fn singular_covariance_is_rejected() {
             remote: None,
             input: None,
             vision: &v,
+            hold: 0,
         },
     );
     assert_eq!(c.experts().len(), 0);

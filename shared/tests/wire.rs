@@ -123,6 +123,7 @@ fn samples() -> Vec<Message> {
             assistance: 0.75,
             active: fixture_flags::VISION,
             overruns: 2,
+            tank: 7.5,
         }),
         Message::GuideTelemetry(GuideTelemetry {
             tick: u32::MAX,
@@ -1353,7 +1354,7 @@ fn kind() -> impl Strategy<Value = TableKind> {
 fn message() -> impl Strategy<Value = Message> {
     let a7 = || prop::array::uniform7(finite());
     let a6 = || prop::array::uniform6(finite());
-    let a3 = || prop::array::uniform3(finite());
+    let a4 = || prop::array::uniform4(finite());
     prop_oneof![
         (any::<u32>(), any::<u64>())
             .prop_map(|(tick, time_us)| Message::Sync(Sync { tick, time_us })),
@@ -1407,7 +1408,7 @@ fn message() -> impl Strategy<Value = Message> {
                     })
                 }
             ),
-        (any::<u32>(), a6(), any::<(u8, u16, u8, u16)>(), a3()).prop_map(|(tick, wrench, i, w)| {
+        (any::<u32>(), a6(), any::<(u8, u16, u8, u16)>(), a4()).prop_map(|(tick, wrench, i, w)| {
             Message::Telemetry(Telemetry {
                 tick,
                 wrench,
@@ -1418,6 +1419,7 @@ fn message() -> impl Strategy<Value = Message> {
                 assistance: w[2],
                 active: i.2,
                 overruns: i.3,
+                tank: w[3],
             })
         }),
         (

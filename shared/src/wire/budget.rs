@@ -124,7 +124,7 @@ pub const JOINT_STATE_FRAME_LEN: usize = layout::JOINT_STATE_LEN;
 pub const TORQUE_FRAME_LEN: usize = layout::TORQUE_LEN;
 /// Frame of [`crate::wire::messages::Status`]: FD, [`layout::STATUS_LEN`] bytes.
 pub const STATUS_FRAME_LEN: usize = layout::STATUS_LEN;
-/// Frame of [`crate::wire::messages::Telemetry`] in the worst case: its 49-byte `MaxSize`
+/// Frame of [`crate::wire::messages::Telemetry`] in the worst case: its 53-byte `MaxSize`
 /// padded to the FD length 64.
 pub const TELEMETRY_FRAME_LEN: usize = 64;
 /// Fragments of one [`crate::wire::messages::VisionExpert`] while `id` < 16384 and

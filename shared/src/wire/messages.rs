@@ -320,6 +320,9 @@ pub struct Telemetry {
     pub active: u8,
     /// Deadline overruns since start.
     pub overruns: u16,
+    /// Energy left in the fixtures' tank (J, `firmware::tank`): the most the fixtures may
+    /// still deliver beyond what they absorb.
+    pub tank: f32,
 }
 
 /// Guide telemetry (seed 001's library of guides), controller → host, sent with every
@@ -547,7 +550,7 @@ impl Message {
             Message::JointState(m) => all(&m.q) && all(&m.dq),
             Message::TorqueCommand(m) => all(&m.tau),
             Message::Telemetry(m) => {
-                all(&m.wrench) && all(&[m.top_weight, m.init_weight, m.assistance])
+                all(&m.wrench) && all(&[m.top_weight, m.init_weight, m.assistance, m.tank])
             }
             Message::VisionExpert(m) => all(&m.mean) && all(&m.cov_upper),
             Message::Sync(_)

@@ -324,6 +324,18 @@ impl<const CAP: usize> TableReceiver<CAP> {
         self.begin.map(|b| b.kind)
     }
 
+    /// The `TableBegin` of the upload in progress (`None` when idle).
+    pub fn pending_begin(&self) -> Option<&TableBegin> {
+        self.begin.as_ref()
+    }
+
+    /// Abandons the upload in progress (e.g. after a timeout); the receiver is idle after.
+    pub fn abort(&mut self) {
+        self.begin = None;
+        self.next_seq = 0;
+        self.len = 0;
+    }
+
     fn nack(&mut self, version: u16, reason: NackReason) -> TableNack {
         self.begin = None;
         TableNack { version, reason }
