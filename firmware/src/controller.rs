@@ -276,6 +276,8 @@ pub struct Controller {
     /// The fixture wrench the arm felt last tick (after the tank's scale), for the tank.
     w_vf_applied: Vector6<f32>,
     tank: crate::tank::Tank,
+    /// Energy the coupling's damper dissipated in the last period (J), for the tank.
+    dissipated: f32,
     env: Envelope,
 }
 
@@ -347,6 +349,7 @@ impl Controller {
             w_vf_prev: Vector6::zeros(),
             w_vf_applied: Vector6::zeros(),
             tank: crate::tank::Tank::new(cfg.tank_capacity),
+            dissipated: 0.0,
             env,
         };
         c.set_config(cfg)?;
@@ -411,6 +414,7 @@ impl Controller {
         self.w_vf_prev = Vector6::zeros();
         self.w_vf_applied = Vector6::zeros();
         self.tank = crate::tank::Tank::new(self.cfg.tank_capacity);
+        self.dissipated = 0.0;
     }
 
     /// The active configuration.
@@ -613,6 +617,7 @@ impl Controller {
                 self.ramp = 0.0;
                 self.w_vf_prev = Vector6::zeros();
                 self.w_vf_applied = Vector6::zeros();
+                self.dissipated = 0.0;
                 self.counters.safe_entries = self.counters.safe_entries.saturating_add(1);
             }
             (Mode::Safe, true) => {
@@ -870,11 +875,21 @@ impl Controller {
             self.counters.slew_limited = self.counters.slew_limited.saturating_add(1);
         }
         self.w_vf_prev = w_vf;
+        // 6a. Coupling (eq. (1)) and the power its damper dissipates.
+        let (w_c, p_diss) = match input {
+            Some(input) => teleop::coupling_and_dissipation(remote, input, &self.reg, cfg),
+            None => (Vector6::zeros(), [0.0; 2]),
+        };
         // Passivity: the energy the fixture delivered over the last period (the wrench the
-        // arm felt times its twist) is drawn from the tank; a low tank scales the wrench.
-        let scale = self
-            .tank
-            .step(&self.w_vf_applied, &remote.twist, tick.dt, cfg.tank_low);
+        // arm felt times its twist) is drawn from the tank, the coupling damper's dissipation
+        // refills it; a low tank scales the wrench.
+        let scale = self.tank.step(
+            &self.w_vf_applied,
+            &remote.twist,
+            tick.dt,
+            cfg.tank_low,
+            self.dissipated,
+        );
         if scale < 1.0 {
             *fl |= flags::TANK_LOW;
             self.counters.tank_limited = self.counters.tank_limited.saturating_add(1);
@@ -887,11 +902,7 @@ impl Controller {
         self.w_vf_applied = w_vf * self.ramp;
         tel.w_vf = to6(&w_vf);
 
-        // 6. Coupling (eq. (1)), reflection (eq. (2)), τ = Jᵀw.
-        let w_c = match input {
-            Some(input) => teleop::coupling(remote, input, &self.reg, cfg),
-            None => Vector6::zeros(),
-        };
+        // 6b. Reflection (eq. (2)), τ = Jᵀw.
         let mut w_remote = (w_c + w_vf) * self.ramp;
         let mut w_input = teleop::reflect(
             if cfg.reflect_vf { &w_remote } else { &w_c },
@@ -901,18 +912,27 @@ impl Controller {
         if input.is_none() {
             w_input = Vector6::zeros();
         }
+        // The damper's power as applied: scaled by the ramp and by the saturation of either
+        // side (the smaller factor: the dissipation both arms really see).
+        let mut applied = [self.ramp; 2];
         for w in [&mut w_remote, &mut w_input] {
             if safety::zero_if_nonfinite(w) {
                 *fl |= flags::NONFINITE;
+                applied = [0.0; 2];
             }
-            if safety::saturate_wrench(
+            let k = safety::saturate_wrench_factors(
                 w,
                 cfg.max_ee_force.min(self.env.max_ee_force),
                 cfg.max_ee_moment.min(self.env.max_ee_moment),
-            ) {
+            );
+            if k[0] < 1.0 || k[1] < 1.0 {
                 *fl |= flags::EE_SATURATED;
             }
+            for (a, k) in applied.iter_mut().zip(k) {
+                *a = a.min(k * self.ramp);
+            }
         }
+        self.dissipated = (p_diss[0] * applied[0] + p_diss[1] * applied[1]) * tick.dt;
         tel.w_remote = to6(&w_remote);
         tel.w_input = to6(&w_input);
         target[0] = self.arms[0]

@@ -679,16 +679,8 @@ impl Node {
         {
             self.counters.stalls = self.counters.stalls.saturating_add(1);
             self.stall_hold = FAULT_HOLD_TICKS;
-        } else {
-            self.stall_hold = self.stall_hold.saturating_sub(1);
         }
         self.last_tick_us = Some(now_us);
-        for h in self.drive_fault_hold.iter_mut() {
-            *h = h.saturating_sub(1);
-        }
-        if !self.bus_faulty {
-            self.bus_fault_hold = self.bus_fault_hold.saturating_sub(1);
-        }
         self.expire_upload(now_us);
         self.watch_heartbeats(now_us);
         let hold = self.hold_reasons();
@@ -705,6 +697,15 @@ impl Node {
             },
         );
         self.queue.clear();
+        // The holds count this tick: a fault seen now holds the safe state for this tick
+        // and the next HOLD − 1.
+        self.stall_hold = self.stall_hold.saturating_sub(1);
+        for h in self.drive_fault_hold.iter_mut() {
+            *h = h.saturating_sub(1);
+        }
+        if !self.bus_faulty {
+            self.bus_fault_hold = self.bus_fault_hold.saturating_sub(1);
+        }
         let tflags =
             if outputs.status.mode == Mode::Safe {
                 messages::torque_flags::SAFE_STOP

@@ -17,8 +17,18 @@ pub fn zero_if_nonfinite<const N: usize>(v: &mut nalgebra::SVector<f32, N>) -> b
 /// Scales the force part and the moment part of a wrench `[f; m]` down to the given norms
 /// (direction kept). Returns true if it scaled.
 pub fn saturate_wrench(w: &mut Vector6<f32>, max_force: f32, max_moment: f32) -> bool {
-    let mut hit = false;
-    for (off, max) in [(0usize, max_force), (3usize, max_moment)] {
+    let [kf, km] = saturate_wrench_factors(w, max_force, max_moment);
+    kf < 1.0 || km < 1.0
+}
+
+/// [`saturate_wrench`], returning the factors applied to the force and the moment part (1
+/// where a part was within its limit).
+pub fn saturate_wrench_factors(w: &mut Vector6<f32>, max_force: f32, max_moment: f32) -> [f32; 2] {
+    let mut factors = [1.0; 2];
+    for (part, (off, max)) in [(0usize, max_force), (3usize, max_moment)]
+        .into_iter()
+        .enumerate()
+    {
         let n = shared::fastmath::sqrtf(
             w[off] * w[off] + w[off + 1] * w[off + 1] + w[off + 2] * w[off + 2],
         );
@@ -27,10 +37,10 @@ pub fn saturate_wrench(w: &mut Vector6<f32>, max_force: f32, max_moment: f32) ->
             for i in off..off + 3 {
                 w[i] *= k;
             }
-            hit = true;
+            factors[part] = k;
         }
     }
-    hit
+    factors
 }
 
 /// Moves the force part and the moment part of `w` from `prev` towards their values in `w`

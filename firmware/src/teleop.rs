@@ -61,14 +61,29 @@ pub fn coupling(
     reg: &Pose<f32>,
     cfg: &Config,
 ) -> Vector6<f32> {
+    coupling_and_dissipation(remote, input, reg, cfg).0
+}
+
+/// [`coupling`] and the power its damper dissipates, `α Σ Dᵢ Δẋᵢ²` (W, ≥ 0), split into the
+/// translational and the rotational part: the energy the fixtures' tank may take back
+/// (`crate::tank`).
+pub fn coupling_and_dissipation(
+    remote: &ArmState,
+    input: &ArmState,
+    reg: &Pose<f32>,
+    cfg: &Config,
+) -> (Vector6<f32>, [f32; 2]) {
     let (x_in, v_in) = registered(input, reg);
     let dx = remote.pose.log(&x_in);
     let dv = v_in - remote.twist;
     let mut w = Vector6::zeros();
+    let mut p = [0.0; 2];
     for i in 0..6 {
-        w[i] = cfg.alpha * (cfg.k_couple[i] * dx[i] + cfg.d_couple[i] * dv[i]);
+        let damp = cfg.d_couple[i] * dv[i];
+        w[i] = cfg.alpha * (cfg.k_couple[i] * dx[i] + damp);
+        p[i / 3] += cfg.alpha * damp * dv[i];
     }
-    w
+    (w, p)
 }
 
 /// Eq. (2): the wrench for the input device, `−α Ad_ir w`, mapping a remote-frame wrench at the
