@@ -144,6 +144,25 @@ impl Rig {
         assert!(matches!(a, Some(Message::TableAck(_))), "{a:?}");
     }
 
+    /// Sends a joint state as raw frame bytes with a valid CRC, also when a value is not
+    /// finite (the encoder refuses those; the node's decoder must reject them).
+    pub fn deliver_state_raw(&mut self, arm: Arm, tick: u32, q: [f32; 7], dq: [f32; 7], flags: u8) {
+        let id = shared::wire::MessageKind::JointState(arm).id();
+        let mut b = Vec::with_capacity(64);
+        b.extend_from_slice(&tick.to_le_bytes());
+        b.extend_from_slice(&[arm.index(), flags]);
+        for x in q.iter().chain(dq.iter()) {
+            b.extend_from_slice(&x.to_le_bytes());
+        }
+        let crc = shared::wire::e2e_crc16(id, &b);
+        b.extend_from_slice(&crc.to_le_bytes());
+        let f = Frame::fd(u32::from(id), &b).unwrap();
+        let now = self.now();
+        let mut out = Vec::new();
+        self.node.receive(&f, now, &mut |f: &Frame| out.push(*f));
+        self.collect(&out);
+    }
+
     /// A joint state of `arm` for tick `tick`.
     pub fn state(arm: Arm, tick: u32, q: [f32; 7], dq: [f32; 7], flags: u8) -> Message {
         Message::JointState(JointState {
