@@ -13,6 +13,8 @@
 //! Cases: `VF_ENVELOPE_CASES` (default 2000 in CI). The documented run is 100 000 cases:
 //! `VF_ENVELOPE_CASES=100000 cargo test --release -p firmware --test envelope_prop`.
 
+#![allow(clippy::needless_range_loop)] // joint loops read like the checks
+
 mod common;
 
 use common::{Q0, Rig, x0};
