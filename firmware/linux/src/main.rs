@@ -13,6 +13,8 @@
 //! It exits on SIGINT/SIGTERM, after `--duration` seconds, or when no frame has arrived for
 //! `--idle-timeout` seconds (a crashed peer), and writes the timing report (`--timing-out`).
 
+mod boot;
+mod faults;
 mod rt;
 mod timing;
 mod trace;
@@ -29,7 +31,6 @@ use clap::{Parser, ValueEnum};
 use firmware::node::{Event, Node};
 use firmware::{Config, Controller};
 use shared::bus::CanBus;
-use shared::bus::fault::{FaultConfig, FaultInjector, Probability};
 use shared::frame::Frame;
 use shared::kinematics::ArmModel;
 use shared_host::BoxedBus;
@@ -102,9 +103,20 @@ struct Args {
     /// Test faults: probability of swapping a received frame with the next one.
     #[arg(long, default_value_t = 0.0)]
     fault_reorder: f64,
+    /// Test faults: probability of delaying a received frame.
+    #[arg(long, default_value_t = 0.0)]
+    fault_delay: f64,
+    /// Test faults: longest delay, in ticks of the node's clock (lockstep: the simulator's).
+    #[arg(long, default_value_t = 5)]
+    fault_delay_ticks: u32,
     /// Test faults: seed.
     #[arg(long, default_value_t = 1)]
     fault_seed: u64,
+    /// The boot counter's file: read, incremented and written back (fsync) before the node
+    /// joins the bus, so every start announces a new boot counter in its Status. Without it
+    /// the counter is the wall clock in milliseconds (new on every start, not persistent).
+    #[arg(long)]
+    boot_file: Option<PathBuf>,
 }
 
 /// Maps any bus error to `io::Error` so the stacked wrappers share one object type.
@@ -128,6 +140,8 @@ type DynBus = BoxedBus<io::Error>;
 
 struct Loop {
     node: Node,
+    /// The node's clock for the fault injector's delays.
+    clock: faults::Clock,
     bus: DynBus,
     trace: Option<trace::Trace>,
     trace_every: u64,
@@ -148,11 +162,13 @@ impl Loop {
     }
 
     fn receive(&mut self, f: &Frame, now_us: u64) -> Event {
+        self.clock.set(now_us);
         let mut send = Self::send_all(&mut self.bus, &mut self.tx_errors);
         self.node.receive(f, now_us, &mut send)
     }
 
     fn tick(&mut self, now_us: u64) {
+        self.clock.set(now_us);
         let t0 = rt::now_ns();
         let mut send = Self::send_all(&mut self.bus, &mut self.tx_errors);
         self.node.tick(now_us, &mut send);
@@ -169,31 +185,29 @@ impl Loop {
     }
 }
 
-fn open_bus(a: &Args, spec: &BusSpec) -> anyhow::Result<DynBus> {
+/// What the fault injector did, when one is in place.
+type FaultFigures = std::sync::Arc<std::sync::Mutex<shared::bus::fault::FaultStats>>;
+
+fn open_bus(
+    a: &Args,
+    spec: &BusSpec,
+    clock: &faults::Clock,
+) -> anyhow::Result<(DynBus, Option<FaultFigures>)> {
     let base = spec.open()?;
-    let faulty = [
-        a.fault_drop,
-        a.fault_corrupt,
-        a.fault_duplicate,
-        a.fault_reorder,
-    ]
-    .iter()
-    .any(|&p| p > 0.0);
-    let mut bus: DynBus = if faulty {
-        let mut cfg = FaultConfig::none(a.fault_seed);
-        cfg.rx.drop =
-            Probability::new(a.fault_drop).map_err(|e| anyhow::anyhow!("--fault-drop: {e:?}"))?;
-        cfg.rx.corrupt = Probability::new(a.fault_corrupt)
-            .map_err(|e| anyhow::anyhow!("--fault-corrupt: {e:?}"))?;
-        cfg.rx.duplicate = Probability::new(a.fault_duplicate)
-            .map_err(|e| anyhow::anyhow!("--fault-duplicate: {e:?}"))?;
-        cfg.rx.reorder = Probability::new(a.fault_reorder)
-            .map_err(|e| anyhow::anyhow!("--fault-reorder: {e:?}"))?;
-        let inj: FaultInjector<_> =
-            FaultInjector::new(base, cfg).map_err(|e| anyhow::anyhow!("fault config: {e:?}"))?;
-        BoxedBus::new(IoBus(inj))
+    let f = faults::Faults {
+        drop: a.fault_drop,
+        corrupt: a.fault_corrupt,
+        duplicate: a.fault_duplicate,
+        reorder: a.fault_reorder,
+        delay: a.fault_delay,
+        delay_max_us: (f64::from(a.fault_delay_ticks) * 1e6 / a.rate) as u64,
+        seed: a.fault_seed,
+    };
+    let (mut bus, figures): (DynBus, _) = if f.any() {
+        let (inj, stats) = faults::Faulty::new(base, &f, clock.clone())?;
+        (BoxedBus::new(inj), Some(stats))
     } else {
-        BoxedBus::new(base)
+        (BoxedBus::new(base), None)
     };
     if let Some(p) = &a.log {
         let w =
@@ -204,7 +218,7 @@ fn open_bus(a: &Args, spec: &BusSpec) -> anyhow::Result<DynBus> {
         };
         bus = BoxedBus::new(IoBus(LoggingBus::new(bus, w, iface)));
     }
-    Ok(bus)
+    Ok((bus, figures))
 }
 
 fn main() -> std::process::ExitCode {
@@ -235,7 +249,9 @@ fn run() -> anyhow::Result<()> {
     };
     let controller = Controller::new(cfg, ArmModel::lwr4(), ArmModel::lwr4())
         .map_err(|e| anyhow::anyhow!("controller configuration: {e}"))?;
-    let bus = open_bus(&a, &spec)?;
+    let boot = boot::next(a.boot_file.as_deref())?;
+    let clock = faults::Clock::default();
+    let (bus, injected) = open_bus(&a, &spec, &clock)?;
 
     let stop = Arc::new(AtomicBool::new(false));
     for sig in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
@@ -262,7 +278,8 @@ fn run() -> anyhow::Result<()> {
         None => None,
     };
     let mut lp = Loop {
-        node: Node::new(controller, a.status_divider),
+        node: Node::with_boot(controller, a.status_divider, boot),
+        clock,
         bus,
         trace,
         trace_every: a.trace_every,
@@ -307,6 +324,9 @@ fn run() -> anyhow::Result<()> {
             config_version: lp.node.config_version(),
         },
         controller: cc,
+        injected: injected
+            .as_ref()
+            .and_then(|s| s.lock().ok().map(|s| s.rx.into())),
     };
     if let Some(t) = lp.trace.as_mut() {
         t.flush().context("writing the trace")?;
@@ -412,6 +432,7 @@ fn realtime(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
         lp.latency
             .record(wake.saturating_sub(deadline) as f64 * 1e-3);
         let now_us = (wake - start) / 1000;
+        lp.clock.set(now_us);
         loop {
             match lp.bus.recv() {
                 Ok(Some(f)) => {

@@ -89,6 +89,47 @@ pub struct TimingReport {
     pub node: NodeFigures,
     /// The controller's counters.
     pub controller: ControllerCounters,
+    /// What the test fault injector did to the received frames (`--fault-*`; absent without
+    /// faults), so that every injected fault can be matched against the node's counters.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub injected: Option<InjectedFaults>,
+}
+
+/// The fault injector's figures for the frames the firmware received
+/// (`shared::bus::fault::DirectionStats`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct InjectedFaults {
+    /// Frames that arrived from the bus.
+    pub seen: u64,
+    /// Frames handed to the node (duplicates twice).
+    pub passed: u64,
+    /// Frames dropped.
+    pub dropped: u64,
+    /// Frames bit-flipped.
+    pub corrupted: u64,
+    /// Frames delayed.
+    pub delayed: u64,
+    /// Frames swapped with the next one.
+    pub reordered: u64,
+    /// Frames delivered twice.
+    pub duplicated: u64,
+    /// Frames that should have been delayed but found the hold queue full.
+    pub hold_overflow: u64,
+}
+
+impl From<shared::bus::fault::DirectionStats> for InjectedFaults {
+    fn from(s: shared::bus::fault::DirectionStats) -> Self {
+        Self {
+            seen: s.seen,
+            passed: s.passed,
+            dropped: s.dropped,
+            corrupted: s.corrupted,
+            delayed: s.delayed,
+            reordered: s.reordered,
+            duplicated: s.duplicated,
+            hold_overflow: s.hold_overflow,
+        }
+    }
 }
 
 /// Why a timing report could not be read.

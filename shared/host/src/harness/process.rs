@@ -43,6 +43,10 @@ pub struct RxFaults {
     pub duplicate: f64,
     /// Probability of swapping a frame with the next one.
     pub reorder: f64,
+    /// Probability of delaying a frame.
+    pub delay: f64,
+    /// Longest delay, ticks of the firmware's clock.
+    pub delay_ticks: u32,
     /// Seed of the injector.
     pub seed: u64,
 }
@@ -66,8 +70,11 @@ pub struct FirmwareArgs {
     pub log: Option<PathBuf>,
     /// `--trace`: the controller trace CSV.
     pub trace: Option<PathBuf>,
-    /// `--fault-drop`, `--fault-corrupt`, `--fault-duplicate`, `--fault-reorder`, `--fault-seed`.
+    /// `--fault-drop`, `--fault-corrupt`, `--fault-duplicate`, `--fault-reorder`,
+    /// `--fault-delay`, `--fault-delay-ticks`, `--fault-seed`.
     pub faults: Option<RxFaults>,
+    /// `--boot-file`: the persistent boot counter.
+    pub boot_file: Option<PathBuf>,
 }
 
 impl FirmwareArgs {
@@ -83,6 +90,7 @@ impl FirmwareArgs {
             log: None,
             trace: None,
             faults: None,
+            boot_file: None,
         }
     }
 
@@ -119,7 +127,12 @@ impl FirmwareArgs {
             push("--fault-corrupt", f.corrupt.to_string().into());
             push("--fault-duplicate", f.duplicate.to_string().into());
             push("--fault-reorder", f.reorder.to_string().into());
+            push("--fault-delay", f.delay.to_string().into());
+            push("--fault-delay-ticks", f.delay_ticks.to_string().into());
             push("--fault-seed", f.seed.to_string().into());
+        }
+        if let Some(p) = &self.boot_file {
+            push("--boot-file", p.into());
         }
         a
     }
@@ -329,8 +342,11 @@ mod tests {
             corrupt: 0.01,
             duplicate: 0.01,
             reorder: 0.02,
+            delay: 0.01,
+            delay_ticks: 5,
             seed: 7,
         });
+        a.boot_file = Some(PathBuf::from("boot"));
         let got: Vec<String> = a
             .to_args()
             .iter()
@@ -355,8 +371,14 @@ mod tests {
             "0.01",
             "--fault-reorder",
             "0.02",
+            "--fault-delay",
+            "0.01",
+            "--fault-delay-ticks",
+            "5",
             "--fault-seed",
             "7",
+            "--boot-file",
+            "boot",
         ];
         assert_eq!(got, want);
     }
