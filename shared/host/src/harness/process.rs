@@ -70,6 +70,8 @@ pub struct FirmwareArgs {
     pub log: Option<PathBuf>,
     /// `--trace`: the controller trace CSV.
     pub trace: Option<PathBuf>,
+    /// `--trace-every`: ticks between two trace rows (the firmware's default when `None`).
+    pub trace_every: Option<u64>,
     /// `--fault-drop`, `--fault-corrupt`, `--fault-duplicate`, `--fault-reorder`,
     /// `--fault-delay`, `--fault-delay-ticks`, `--fault-seed`.
     pub faults: Option<RxFaults>,
@@ -89,6 +91,7 @@ impl FirmwareArgs {
             duration_s: None,
             log: None,
             trace: None,
+            trace_every: None,
             faults: None,
             boot_file: None,
         }
@@ -121,6 +124,9 @@ impl FirmwareArgs {
         }
         if let Some(p) = &self.trace {
             push("--trace", p.into());
+        }
+        if let Some(n) = self.trace_every {
+            push("--trace-every", n.to_string().into());
         }
         if let Some(f) = &self.faults {
             push("--fault-drop", f.drop.to_string().into());
