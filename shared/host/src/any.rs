@@ -9,7 +9,7 @@ use std::time::Duration;
 
 use crate::socketcan::SocketCanBus;
 use crate::userspace::UserspaceBus;
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 
 /// Name of the userspace bus when none is given.
@@ -126,6 +126,13 @@ impl CanBus for AnyBus {
         match self {
             AnyBus::Userspace(b) => b.recv(),
             AnyBus::SocketCan(b) => b.recv(),
+        }
+    }
+
+    fn health(&mut self) -> BusHealth {
+        match self {
+            AnyBus::Userspace(b) => b.health(),
+            AnyBus::SocketCan(b) => b.health(),
         }
     }
 }

@@ -21,7 +21,7 @@ use std::fmt;
 use std::io::{self, BufRead, Write};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::{FD_LENGTHS, Frame, FrameError, MAX_CLASSIC_LEN, MAX_EXTENDED_ID};
 
 const CAN_ERR_FLAG: u32 = 0x2000_0000;
@@ -492,6 +492,11 @@ impl<B: CanBus, W: Write> CanBus for LoggingBus<B, W> {
             self.log(f);
         }
         Ok(f)
+    }
+
+    /// The wrapped bus's: logging the traffic changes nothing about the interface's state.
+    fn health(&mut self) -> BusHealth {
+        self.inner.health()
     }
 }
 

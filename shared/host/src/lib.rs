@@ -17,7 +17,7 @@
 
 #![cfg(target_os = "linux")]
 
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 
 pub mod any;
@@ -46,5 +46,51 @@ impl<E: core::fmt::Debug> CanBus for BoxedBus<E> {
     }
     fn recv(&mut self) -> Result<Option<Frame>, E> {
         self.0.recv()
+    }
+    /// The boxed bus's own: boxing must not hide a bus fault from the node.
+    fn health(&mut self) -> BusHealth {
+        self.0.health()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::candump::LoggingBus;
+    use crate::harness::Polling;
+
+    /// A bus that carries nothing and reports whatever health the test sets.
+    struct Ailing(BusHealth);
+
+    impl CanBus for Ailing {
+        type Error = ();
+        fn send(&mut self, _: &Frame) -> Result<(), ()> {
+            Ok(())
+        }
+        fn recv(&mut self) -> Result<Option<Frame>, ()> {
+            Ok(None)
+        }
+        fn health(&mut self) -> BusHealth {
+            self.0
+        }
+    }
+
+    #[test]
+    fn wrappers_forward_health() {
+        for h in [
+            BusHealth::Warning,
+            BusHealth::Passive,
+            BusHealth::BusOff,
+            BusHealth::Down,
+        ] {
+            assert_eq!(Polling(Ailing(h)).health(), h);
+            assert_eq!(LoggingBus::new(Ailing(h), Vec::new(), "x").health(), h);
+            // The stack vf-firmware builds: boxed, logged, boxed again.
+            let inner = BoxedBus::new(Ailing(h));
+            assert_eq!(
+                BoxedBus::new(LoggingBus::new(inner, Vec::new(), "x")).health(),
+                h
+            );
+        }
     }
 }

@@ -75,7 +75,7 @@ use std::path::{Path, PathBuf};
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::{Frame, FrameError, MAX_FD_LEN};
 
 /// Size of every datagram on the bus.
@@ -932,6 +932,19 @@ impl CanBus for UserspaceBus {
     fn recv(&mut self) -> io::Result<Option<Frame>> {
         Ok(self.recv_meta()?.map(|r| r.frame))
     }
+
+    /// [`BusHealth::Down`] when this node's socket file is gone or is no longer ours (the
+    /// bus directory was removed, or someone unlinked or replaced the file): other nodes
+    /// find receivers by listing the directory, so nothing can reach this node any more, and
+    /// it must not go on as if it were on the bus. Otherwise [`BusHealth::Active`] — this
+    /// bus has no error counters, and a full receiver queue is a counted drop, not a fault.
+    /// One `lstat`, cheap enough for once per control period.
+    fn health(&mut self) -> BusHealth {
+        match fs::symlink_metadata(&self.path) {
+            Ok(m) if m.ino() == self.inode => BusHealth::Active,
+            _ => BusHealth::Down,
+        }
+    }
 }
 
 impl Drop for UserspaceBus {
@@ -1065,6 +1078,25 @@ mod tests {
         let s = a.stats();
         assert_eq!((s.peers, s.peers_joined, s.peers_left), (0, 1, 1));
         fs::remove_dir_all(base).unwrap();
+    }
+
+    #[test]
+    fn health_is_down_once_the_socket_file_is_gone() {
+        let base = temp_base("health");
+        let mut a = UserspaceBus::join_with("h", &opts(&base, 8)).unwrap();
+        let mut b = UserspaceBus::join_with("h", &opts(&base, 8)).unwrap();
+        assert_eq!(a.health(), BusHealth::Active);
+        // Replaced by a stranger's socket, then unlinked: `b` can no longer reach `a`.
+        let stranger = base.join("stranger.sock");
+        drop(UnixDatagram::bind(&stranger).unwrap());
+        fs::rename(&stranger, a.socket_path()).unwrap();
+        assert_eq!(a.health(), BusHealth::Down);
+        fs::remove_file(a.socket_path()).unwrap();
+        assert_eq!(a.health(), BusHealth::Down);
+        // The whole bus directory removed.
+        assert_eq!(b.health(), BusHealth::Active);
+        fs::remove_dir_all(&base).unwrap();
+        assert_eq!(b.health(), BusHealth::Down);
     }
 
     #[test]

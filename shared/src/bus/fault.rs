@@ -34,7 +34,7 @@ use core::fmt;
 
 use heapless::{Deque, Vec};
 
-use super::CanBus;
+use super::{BusHealth, CanBus};
 use crate::frame::Frame;
 
 /// A small deterministic PRNG (SplitMix64): the same seed gives the same sequence on every
@@ -626,6 +626,12 @@ impl<B: CanBus, const HOLD: usize> CanBus for FaultInjector<B, HOLD> {
             }
         }
     }
+
+    /// The wrapped bus's health: the injector fakes frame faults, not interface states, so
+    /// a node behind it still sees a real bus-off or a link that went down.
+    fn health(&mut self) -> BusHealth {
+        self.inner.health()
+    }
 }
 
 #[cfg(test)]
@@ -923,6 +929,42 @@ mod tests {
                 [i, j] => assert_eq!(*j, i + 1, "{ids:?}"),
                 _ => panic!("frame {id} delivered {} times: {ids:?}", at.len()),
             }
+        }
+    }
+
+    /// A bus that carries nothing and reports whatever health the test sets.
+    struct Ailing(BusHealth);
+
+    impl CanBus for Ailing {
+        type Error = ();
+        fn send(&mut self, _: &Frame) -> Result<(), ()> {
+            Ok(())
+        }
+        fn recv(&mut self) -> Result<Option<Frame>, ()> {
+            Ok(None)
+        }
+        fn health(&mut self) -> BusHealth {
+            self.0
+        }
+    }
+
+    #[test]
+    fn health_is_the_wrapped_bus_health() {
+        let mut inj =
+            FaultInjector::<_>::new(Ailing(BusHealth::Active), FaultConfig::none(3)).unwrap();
+        for h in [
+            BusHealth::BusOff,
+            BusHealth::Down,
+            BusHealth::Warning,
+            BusHealth::Active,
+        ] {
+            inj.inner_mut().0 = h;
+            assert_eq!(inj.health(), h);
+            // Through a borrow as well, as the targets stack it.
+            fn through<B: CanBus>(mut b: B) -> BusHealth {
+                b.health()
+            }
+            assert_eq!(through(&mut inj), h);
         }
     }
 }

@@ -139,6 +139,8 @@ impl<const NODES: usize, const QUEUE: usize> Port<'_, NODES, QUEUE> {
     }
 }
 
+/// [`CanBus::health`] stays the default, `Active`: the in-process hub has no error states and
+/// cannot go down under an attached port.
 impl<const NODES: usize, const QUEUE: usize> CanBus for Port<'_, NODES, QUEUE> {
     /// The hub never fails: a full queue is a counted drop at the receiver, as on a bus.
     type Error = Infallible;

@@ -5,7 +5,7 @@ use std::fmt;
 use std::io::{self, Write};
 use std::time::{Duration, Instant};
 
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 use shared::wire::codec::{Encoder, Reassembler};
 use shared::wire::messages::Message;
@@ -65,6 +65,9 @@ impl<B: CanBus> CanBus for Polling<B> {
     }
     fn recv(&mut self) -> Result<Option<Frame>, B::Error> {
         self.0.recv()
+    }
+    fn health(&mut self) -> BusHealth {
+        self.0.health()
     }
 }
 
