@@ -10,6 +10,23 @@
 //! userspace bus — a node does not receive its own frames, while other sockets on the same
 //! interface (other processes, `candump`) do.
 //!
+//! # Health
+//! The node must enter its safe state when its bus fails, so the socket also tells
+//! [`CanBus::health`] what it sees:
+//! * **error frames** — the socket asks for the bus-off, controller-problem and restarted
+//!   classes ([`ERROR_MASK`]); the driver's report becomes the health
+//!   ([`error_frame_health`]) and is never passed up as data. A `vcan` has no controller and
+//!   sends none; a real adapter does.
+//! * **the interface going away** — `ENETDOWN` (link set down), `ENODEV` (interface
+//!   removed) or `ENXIO` (the socket lost its interface) on a send or receive is
+//!   [`BusHealth::Down`]. A receive then returns `Ok(None)`, not the error: the loop must
+//!   go on commanding its safe state while the link is down. The next send that succeeds
+//!   sets [`BusHealth::Active`] again. A received frame does not: the kernel reports the
+//!   link's going down *before* the frames still queued from when it was up, so a frame
+//!   read after the error proves nothing (every user of this bus sends — the node its
+//!   torque commands each tick — so recovery is a period away). A removed interface never
+//!   comes back to this socket: it stays `Down`.
+//!
 //! Where the kernel has no SocketCAN (`AF_CAN` → `EAFNOSUPPORT`, as on the development
 //! machines) [`SocketCanBus::open`] fails with a message that says so and what to use
 //! instead ([`AF_CAN_UNAVAILABLE`]).
@@ -17,13 +34,14 @@
 use std::io::{self, ErrorKind};
 use std::time::{Duration, Instant};
 
+use ::socketcan::errors::{CAN_ERR_BUSOFF, CAN_ERR_CRTL, CAN_ERR_RESTARTED, ControllerProblems};
 use ::socketcan::id::FdFlags;
 use ::socketcan::{
-    CanAddr, CanAnyFrame, CanDataFrame, CanFdFrame, CanFdSocket, EmbeddedFrame, ExtendedId,
-    Frame as _, Id, Socket, StandardId,
+    CanAddr, CanAnyFrame, CanDataFrame, CanErrorFrame, CanFdFrame, CanFdSocket, EmbeddedFrame,
+    ExtendedId, Frame as _, Id, Socket, SocketOptions, StandardId,
 };
 
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 
 /// The error text when the kernel has no `AF_CAN`.
@@ -36,6 +54,55 @@ fn af_can_missing(e: &io::Error) -> bool {
 
 fn unavailable() -> io::Error {
     io::Error::new(ErrorKind::Unsupported, AF_CAN_UNAVAILABLE)
+}
+
+/// The error-frame classes the socket asks the kernel for (`CAN_RAW_ERR_FILTER`): the ones
+/// that change the controller's state. Protocol errors, lost arbitration and the like say
+/// nothing the node acts on and would only cost a wake-up each.
+pub const ERROR_MASK: u32 = CAN_ERR_BUSOFF | CAN_ERR_CRTL | CAN_ERR_RESTARTED;
+
+/// True for the errors that mean the interface is down or gone (`ENETDOWN`: link set
+/// down; `ENODEV`: interface removed; `ENXIO`: the socket no longer has an interface), as
+/// opposed to a full queue or a bad frame.
+pub fn link_gone(e: &io::Error) -> bool {
+    matches!(
+        e.raw_os_error(),
+        Some(libc::ENETDOWN | libc::ENODEV | libc::ENXIO)
+    )
+}
+
+/// The controller state an error frame reports (`linux/can/error.h`), or `None` when it
+/// reports none (an overflow, an unspecified controller problem, a class outside
+/// [`ERROR_MASK`]).
+///
+/// `CAN_ERR_BUSOFF` is [`BusHealth::BusOff`]; `CAN_ERR_RESTARTED` (the controller was
+/// restarted after bus-off) is [`BusHealth::Active`]; `CAN_ERR_CRTL` carries the new state in
+/// `data[1]`: RX/TX passive is [`BusHealth::Passive`], RX/TX warning
+/// [`BusHealth::Warning`], `CAN_ERR_CRTL_ACTIVE` (back to error-active)
+/// [`BusHealth::Active`]. The kernel reports the worse of the TX and RX states (both when
+/// equal), and the worst state a frame names wins: a frame that reports a state reports the
+/// current one, so it replaces the previous health rather than adding to it.
+pub fn error_frame_health(frame: &CanErrorFrame) -> Option<BusHealth> {
+    let bits = frame.error_bits();
+    if bits & CAN_ERR_BUSOFF != 0 {
+        return Some(BusHealth::BusOff);
+    }
+    if bits & CAN_ERR_CRTL != 0 {
+        let p = ControllerProblems::from_bits_truncate(frame.data()[1]);
+        if p.intersects(ControllerProblems::RX_PASSIVE | ControllerProblems::TX_PASSIVE) {
+            return Some(BusHealth::Passive);
+        }
+        if p.intersects(ControllerProblems::RX_WARNING | ControllerProblems::TX_WARNING) {
+            return Some(BusHealth::Warning);
+        }
+        if p.contains(ControllerProblems::ACTIVE) {
+            return Some(BusHealth::Active);
+        }
+    }
+    if bits & CAN_ERR_RESTARTED != 0 {
+        return Some(BusHealth::Active);
+    }
+    None
 }
 
 /// Converts a [`Frame`] to the `socketcan` crate's frame (classic → `Normal`, FD → `Fd`).
@@ -92,6 +159,7 @@ pub struct SocketCanBus {
     sock: CanFdSocket,
     iface: String,
     skipped: u64,
+    health: BusHealth,
 }
 
 impl SocketCanBus {
@@ -135,10 +203,14 @@ impl SocketCanBus {
         })?;
         sock.set_nonblocking(true)
             .map_err(|e| io::Error::new(e.kind(), format!("{iface}: set non-blocking: {e}")))?;
+        sock.set_error_filter(ERROR_MASK).map_err(|e| {
+            io::Error::new(e.kind(), format!("{iface}: enabling error frames: {e}"))
+        })?;
         Ok(Self {
             sock,
             iface: iface.to_owned(),
             skipped: 0,
+            health: BusHealth::Active,
         })
     }
 
@@ -153,7 +225,8 @@ impl SocketCanBus {
     }
 
     /// Waits up to `timeout` for a data frame (`poll(2)`, no busy loop): for lockstep
-    /// tests. `Ok(None)` on timeout.
+    /// tests. `Ok(None)` on timeout. An interface that is down is waited out like silence
+    /// (see [health](self#health)).
     ///
     /// # Errors
     /// The socket failed.
@@ -168,15 +241,34 @@ impl SocketCanBus {
                 return Ok(None);
             }
             match self.sock.read_frame_timeout(left) {
-                Ok(any) => match from_socketcan(&any)? {
-                    Some(f) => return Ok(Some(f)),
-                    None => self.skipped += 1,
-                },
+                Ok(any) => {
+                    if let Some(f) = self.take(&any)? {
+                        return Ok(Some(f));
+                    }
+                }
                 Err(e) if matches!(e.kind(), ErrorKind::TimedOut | ErrorKind::WouldBlock) => {}
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) if link_gone(&e) => self.health = BusHealth::Down,
                 Err(e) => return Err(self.ctx(e, "receiving")),
             }
         }
+    }
+
+    /// One frame read from the socket: a data frame to pass up, or an error frame (its
+    /// state becomes the health) or remote frame, skipped. While the health is `Down` an
+    /// error frame changes nothing: it was queued before the link went down.
+    fn take(&mut self, any: &CanAnyFrame) -> io::Result<Option<Frame>> {
+        if let CanAnyFrame::Error(e) = any
+            && self.health != BusHealth::Down
+            && let Some(h) = error_frame_health(e)
+        {
+            self.health = h;
+        }
+        let f = from_socketcan(any)?;
+        if f.is_none() {
+            self.skipped += 1;
+        }
+        Ok(f)
     }
 
     fn ctx(&self, e: io::Error, what: &str) -> io::Error {
@@ -191,34 +283,63 @@ impl CanBus for SocketCanBus {
     ///
     /// # Errors
     /// `ENOBUFS`/`EAGAIN` when the transmit queue is full (the frame is dropped, the caller
-    /// counts it); `EINVAL` for an FD frame on an interface whose MTU is not 72.
+    /// counts it); `EINVAL` for an FD frame on an interface whose MTU is not 72;
+    /// `ENETDOWN`/`ENODEV`/`ENXIO` when the interface is down or gone (the health is then
+    /// [`BusHealth::Down`] until a send succeeds).
     fn send(&mut self, frame: &Frame) -> io::Result<()> {
         let any = to_socketcan(frame)?;
-        self.sock.write_frame(&any).map_err(|e| {
-            let hint =
-                if e.raw_os_error() == Some(libc::ENOBUFS) || e.kind() == ErrorKind::WouldBlock {
+        match self.sock.write_frame(&any) {
+            Ok(()) => {
+                if self.health == BusHealth::Down {
+                    self.health = BusHealth::Active;
+                }
+                Ok(())
+            }
+            Err(e) => {
+                let hint = if link_gone(&e) {
+                    self.health = BusHealth::Down;
+                    "sending (interface down or gone)"
+                } else if e.raw_os_error() == Some(libc::ENOBUFS)
+                    || e.kind() == ErrorKind::WouldBlock
+                {
                     "sending (transmit queue full)"
                 } else if e.raw_os_error() == Some(libc::EINVAL) && frame.is_fd() {
                     "sending an FD frame (is the interface's MTU 72?)"
                 } else {
                     "sending"
                 };
-            self.ctx(e, hint)
-        })
+                Err(self.ctx(e, hint))
+            }
+        }
     }
 
+    /// The next data frame, `Ok(None)` when none is waiting — and when the interface is
+    /// down or gone (the health says so; the loop goes on).
+    ///
+    /// # Errors
+    /// Any other socket error.
     fn recv(&mut self) -> io::Result<Option<Frame>> {
         loop {
             match self.sock.read_frame() {
-                Ok(any) => match from_socketcan(&any)? {
-                    Some(f) => return Ok(Some(f)),
-                    None => self.skipped += 1,
-                },
+                Ok(any) => {
+                    if let Some(f) = self.take(&any)? {
+                        return Ok(Some(f));
+                    }
+                }
                 Err(e) if e.kind() == ErrorKind::WouldBlock => return Ok(None),
                 Err(e) if e.kind() == ErrorKind::Interrupted => {}
+                Err(e) if link_gone(&e) => {
+                    self.health = BusHealth::Down;
+                    return Ok(None);
+                }
                 Err(e) => return Err(self.ctx(e, "receiving")),
             }
         }
+    }
+
+    /// As last seen by a send, a receive or an error frame (see [health](self#health)).
+    fn health(&mut self) -> BusHealth {
+        self.health
     }
 }
 
@@ -243,6 +364,89 @@ mod tests {
             }
             assert_eq!(from_socketcan(&any).unwrap(), Some(f));
         }
+    }
+
+    /// An error frame as a driver sends it: class bits in the identifier, details in data.
+    fn err(bits: u32, data: &[u8]) -> CanErrorFrame {
+        CanErrorFrame::new_error(bits, data).unwrap()
+    }
+
+    fn crtl(byte1: u8) -> CanErrorFrame {
+        // The kernel's state-change frames also carry the error counters (CAN_ERR_CNT).
+        err(
+            CAN_ERR_CRTL | libc::CAN_ERR_CNT,
+            &[0, byte1, 0, 0, 0, 0, 97, 3],
+        )
+    }
+
+    #[test]
+    fn error_frames_map_to_health() {
+        use libc::{
+            CAN_ERR_CRTL_ACTIVE, CAN_ERR_CRTL_RX_OVERFLOW, CAN_ERR_CRTL_RX_PASSIVE,
+            CAN_ERR_CRTL_RX_WARNING, CAN_ERR_CRTL_TX_PASSIVE, CAN_ERR_CRTL_TX_WARNING,
+        };
+        let b = |c: libc::c_int| c as u8;
+        let cases = [
+            (err(CAN_ERR_BUSOFF, &[]), Some(BusHealth::BusOff)),
+            (err(CAN_ERR_RESTARTED, &[]), Some(BusHealth::Active)),
+            // Both directions at the warning level: the kernel ORs them when equal.
+            (
+                crtl(b(CAN_ERR_CRTL_RX_WARNING | CAN_ERR_CRTL_TX_WARNING)),
+                Some(BusHealth::Warning),
+            ),
+            (crtl(b(CAN_ERR_CRTL_TX_WARNING)), Some(BusHealth::Warning)),
+            (crtl(b(CAN_ERR_CRTL_RX_PASSIVE)), Some(BusHealth::Passive)),
+            (crtl(b(CAN_ERR_CRTL_TX_PASSIVE)), Some(BusHealth::Passive)),
+            // The worst state named wins.
+            (
+                crtl(b(CAN_ERR_CRTL_TX_PASSIVE | CAN_ERR_CRTL_RX_WARNING)),
+                Some(BusHealth::Passive),
+            ),
+            (crtl(b(CAN_ERR_CRTL_ACTIVE)), Some(BusHealth::Active)),
+            // An overflow, or an unspecified problem, is no state.
+            (crtl(b(CAN_ERR_CRTL_RX_OVERFLOW)), None),
+            (crtl(0), None),
+            // Bus-off reported together with a controller state: bus-off.
+            (
+                err(
+                    CAN_ERR_BUSOFF | CAN_ERR_CRTL,
+                    &[0, b(CAN_ERR_CRTL_TX_PASSIVE)],
+                ),
+                Some(BusHealth::BusOff),
+            ),
+            // Classes the socket does not ask for, and counters alone, change nothing.
+            (
+                err(libc::CAN_ERR_PROT | libc::CAN_ERR_ACK, &[0, 0, 0x04, 0x08]),
+                None,
+            ),
+            (err(libc::CAN_ERR_CNT, &[0, 0, 0, 0, 0, 0, 130, 0]), None),
+        ];
+        for (i, (f, want)) in cases.iter().enumerate() {
+            assert_eq!(error_frame_health(f), *want, "case {i}: {f:?}");
+        }
+    }
+
+    #[test]
+    fn error_frames_are_never_data() {
+        let any = CanAnyFrame::Error(err(CAN_ERR_BUSOFF, &[]));
+        assert_eq!(from_socketcan(&any).unwrap(), None);
+    }
+
+    #[test]
+    fn link_errors_are_told_apart() {
+        for e in [libc::ENETDOWN, libc::ENODEV, libc::ENXIO] {
+            assert!(link_gone(&io::Error::from_raw_os_error(e)), "errno {e}");
+        }
+        for e in [
+            libc::ENOBUFS,
+            libc::EAGAIN,
+            libc::EINVAL,
+            libc::EAFNOSUPPORT,
+        ] {
+            assert!(!link_gone(&io::Error::from_raw_os_error(e)), "errno {e}");
+        }
+        // A message-only error (no errno) is not a link error, whatever it says.
+        assert!(!link_gone(&io::Error::other("ENETDOWN")));
     }
 
     #[test]

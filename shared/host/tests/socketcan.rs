@@ -20,7 +20,7 @@ use std::io::Read;
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use shared::bus::CanBus;
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 use shared_host::candump::parse_log;
 use shared_host::socketcan::SocketCanBus;
@@ -152,6 +152,124 @@ fn socketcan_vcan0_fd_and_classic_between_two_sockets() {
         );
         println!("candump cross-check: {} frames, all equal", seen.len());
     }
+}
+
+/// Runs `ip link set IFACE up|down`; panics when it fails (only inside the VM, as root).
+fn set_link(up: bool) {
+    let state = if up { "up" } else { "down" };
+    let st = Command::new("ip")
+        .args(["link", "set", IFACE, state])
+        .status()
+        .unwrap_or_else(|e| panic!("running `ip link set {IFACE} {state}`: {e}"));
+    assert!(st.success(), "`ip link set {IFACE} {state}`: {st}");
+}
+
+/// Brings the link back up however the test ends, so a failure does not take the later
+/// tests' interface with it.
+struct LinkUpOnDrop;
+
+impl Drop for LinkUpOnDrop {
+    fn drop(&mut self) {
+        let _ = Command::new("ip")
+            .args(["link", "set", IFACE, "up"])
+            .status();
+    }
+}
+
+/// Tests that change the interface's state run only where vcan is required (inside the VM,
+/// as root); elsewhere they would take a developer's vcan0 down.
+fn may_change_link() -> bool {
+    if !vcan_required() {
+        println!("SKIPPED: sets {IFACE} down and up: only where vcan is required (the VM)");
+    }
+    vcan_required()
+}
+
+#[test]
+fn socketcan_link_down_is_health_not_a_failure() {
+    let Some((mut a, mut b)) = open_pair() else {
+        return;
+    };
+    if !may_change_link() {
+        return;
+    }
+    let _up = LinkUpOnDrop;
+    let f = Frame::fd(0x321, &[1, 2, 3]).unwrap();
+    assert_eq!(
+        (a.health(), b.health()),
+        (BusHealth::Active, BusHealth::Active)
+    );
+    set_link(false);
+    // A send fails and says why; the health says Down.
+    let e = a.send(&f).unwrap_err();
+    assert_eq!(e.raw_os_error(), None, "{e}");
+    assert!(e.to_string().contains("interface down"), "{e}");
+    assert_eq!(a.health(), BusHealth::Down);
+    // A receive reports the link going down through the health, not as an error, and
+    // waits it out like silence.
+    assert_eq!(b.recv().unwrap(), None);
+    assert_eq!(b.health(), BusHealth::Down);
+    assert_eq!(b.recv_timeout(Duration::from_millis(50)).unwrap(), None);
+    assert!(a.send(&f).is_err());
+    println!("{IFACE} down: send fails ({e}), receive returns nothing, health Down");
+
+    set_link(true);
+    // The first send that goes out is Active again, and traffic flows both ways.
+    a.send(&f).unwrap();
+    assert_eq!(a.health(), BusHealth::Active);
+    assert_eq!(b.recv_timeout(Duration::from_secs(5)).unwrap(), Some(f));
+    // Receiving alone does not clear Down (frames queued before the link went down are
+    // delivered after the error); b's own first send does.
+    assert_eq!(b.health(), BusHealth::Down);
+    b.send(&f).unwrap();
+    assert_eq!(b.health(), BusHealth::Active);
+    assert_eq!(a.recv_timeout(Duration::from_secs(5)).unwrap(), Some(f));
+    println!("{IFACE} up again: both sockets Active, frames flow");
+}
+
+#[test]
+fn socketcan_error_frames_set_health_and_are_not_data() {
+    use socketcan::errors::{CAN_ERR_BUSOFF, CAN_ERR_CNT, CAN_ERR_CRTL, CAN_ERR_RESTARTED};
+    use socketcan::{CanDataFrame, CanErrorFrame, CanSocket, EmbeddedFrame, Socket, StandardId};
+    let Some((_, mut b)) = open_pair() else {
+        return;
+    };
+    // A vcan has no controller to report errors; a raw socket writes the driver's part.
+    let driver = CanSocket::open(IFACE).expect("a second raw socket on vcan0");
+    let passive = libc::CAN_ERR_CRTL_TX_PASSIVE as u8;
+    let steps = [
+        (
+            CAN_ERR_CRTL | CAN_ERR_CNT,
+            [0, passive, 0, 0, 0, 0, 128, 0],
+            BusHealth::Passive,
+        ),
+        (CAN_ERR_BUSOFF, [0; 8], BusHealth::BusOff),
+        (CAN_ERR_RESTARTED, [0; 8], BusHealth::Active),
+    ];
+    let data = Frame::classic(0x55, &[5]).unwrap();
+    for (i, (bits, bytes, want)) in steps.into_iter().enumerate() {
+        let skipped = b.skipped();
+        driver
+            .write_frame(&CanErrorFrame::new_error(bits, &bytes).unwrap())
+            .expect("writing an error frame on vcan0");
+        // A data frame behind it: what b receives is that frame, the error frame is not
+        // passed up.
+        driver
+            .write_frame(&CanDataFrame::new(StandardId::new(0x55).unwrap(), &[5]).unwrap())
+            .unwrap();
+        assert_eq!(
+            b.recv_timeout(Duration::from_secs(5)).unwrap(),
+            Some(data),
+            "step {i}"
+        );
+        assert_eq!(
+            b.skipped(),
+            skipped + 1,
+            "step {i}: the error frame was skipped"
+        );
+        assert_eq!(b.health(), want, "step {i}");
+    }
+    println!("error frames on {IFACE}: Passive, BusOff, Active (restarted); none passed up");
 }
 
 #[test]
