@@ -11,7 +11,15 @@
 //!   states for k have arrived, with the SYNC's time as its clock — deterministic runs.
 //!
 //! It exits on SIGINT/SIGTERM, after `--duration` seconds, or when no frame has arrived for
-//! `--idle-timeout` seconds (a crashed peer), and writes the timing report (`--timing-out`).
+//! `--idle-timeout` seconds (a crashed peer); whatever ends the loop, the node then commands
+//! its safe state ([`Node::shutdown`]: `SAFE_STOP` to both arms, a last `Status`) before the
+//! timing report is written (`--timing-out`).
+//!
+//! The bus's health ([`CanBus::health`]: error-passive, bus-off, an interface that is down)
+//! goes to the node every period (realtime) or every millisecond of wall time (lockstep),
+//! and every send the bus refuses to [`Node::note_tx_error`]: the node, not this loop,
+//! decides on the safe state. An interface that goes down does not end the process: the
+//! loop keeps ticking (the node holds its safe state) and carries on when it is back.
 
 mod rt;
 mod timing;
@@ -28,10 +36,13 @@ use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
 use firmware::node::{Event, Node};
 use firmware::{Config, Controller};
-use shared::bus::CanBus;
 use shared::bus::fault::{FaultConfig, FaultInjector, Probability};
+use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 use shared::kinematics::ArmModel;
+use shared::wire::codec::decode_single;
+use shared::wire::messages::Message;
+use shared::wire::{NodeRole, ids};
 use shared_host::BoxedBus;
 use shared_host::any::BusSpec;
 use shared_host::candump::LoggingBus;
@@ -64,7 +75,8 @@ struct Args {
     /// Stop after this many seconds (realtime mode).
     #[arg(long)]
     duration: Option<f64>,
-    /// Exit when no frame arrived for this many seconds (0: never).
+    /// Exit when no frame arrived for this many seconds (0: never). Time with the bus down
+    /// does not count: that is not a peer gone, and the node must be there when it is back.
     #[arg(long, default_value_t = 5.0)]
     idle_timeout: f64,
     /// Write the timing report (JSON) here on exit.
@@ -122,9 +134,28 @@ impl<B: CanBus> CanBus for IoBus<B> {
             .recv()
             .map_err(|e| io::Error::other(format!("{e:?}")))
     }
+    fn health(&mut self) -> BusHealth {
+        self.0.health()
+    }
 }
 
 type DynBus = BoxedBus<io::Error>;
+
+/// Health changes logged before the log falls silent (a real bus can flap between
+/// error-active and warning many times a second).
+const HEALTH_LOG_LINES: u32 = 32;
+
+/// The identifier of the node's own `Status`.
+const STATUS_ID: u32 = ids::status(NodeRole::Controller) as u32;
+
+/// What the send callback saw during one call into the node.
+#[derive(Default)]
+struct Sent {
+    /// Sends the bus refused.
+    failed: u32,
+    /// `boot` and `safe_reasons` of the last `Status` the node sent.
+    status: Option<(u32, u16)>,
+}
 
 struct Loop {
     node: Node,
@@ -136,27 +167,111 @@ struct Loop {
     misses: u64,
     ticks: u64,
     tx_errors: u64,
+    /// The health last given to the node.
+    health: BusHealth,
+    health_logged: u32,
+    /// A receive error with the interface down was logged (once per outage).
+    down_logged: bool,
+    /// The node's time of its last input (µs), for the shutdown.
+    now_us: u64,
+    /// `boot` and `safe_reasons` as the node last announced them in its `Status`.
+    announced: (u32, u16),
 }
 
 impl Loop {
-    fn send_all<'a>(bus: &'a mut DynBus, tx_errors: &'a mut u64) -> impl FnMut(&Frame) + 'a {
+    /// The node's output callback: sends each frame, counts what the bus refused, and keeps
+    /// the node's announced boot counter and safe reasons for the report. The node has no
+    /// getters for them, and what it announced is what its peers act on; its `Status` is one
+    /// fixed-layout frame, so reading it back is one CRC per status period.
+    fn send_all<'a>(bus: &'a mut DynBus, sent: &'a mut Sent) -> impl FnMut(&Frame) + 'a {
         move |f: &Frame| {
+            if f.id() == STATUS_ID
+                && !f.is_extended()
+                && let Ok(Some(Message::Status(s))) = decode_single(f)
+            {
+                sent.status = Some((s.boot, s.safe_reasons));
+            }
             if bus.send(f).is_err() {
-                *tx_errors += 1;
+                sent.failed += 1;
             }
         }
     }
 
+    /// Books one call's sends: each refused one is a transmit error for the node (told after
+    /// the call: the node is busy while it sends).
+    fn book(&mut self, sent: Sent) {
+        for _ in 0..sent.failed {
+            self.node.note_tx_error();
+        }
+        self.tx_errors += u64::from(sent.failed);
+        if let Some(s) = sent.status {
+            self.announced = s;
+        }
+    }
+
     fn receive(&mut self, f: &Frame, now_us: u64) -> Event {
-        let mut send = Self::send_all(&mut self.bus, &mut self.tx_errors);
-        self.node.receive(f, now_us, &mut send)
+        self.now_us = now_us;
+        let mut sent = Sent::default();
+        let mut send = Self::send_all(&mut self.bus, &mut sent);
+        let ev = self.node.receive(f, now_us, &mut send);
+        drop(send);
+        self.book(sent);
+        ev
+    }
+
+    /// Gives the node the bus's health (logging each change, up to a limit).
+    fn update_health(&mut self) {
+        let h = self.bus.health();
+        if h != self.health {
+            if self.health_logged < HEALTH_LOG_LINES {
+                eprintln!("vf-firmware: bus health {:?} -> {h:?}", self.health);
+                self.health_logged += 1;
+                if self.health_logged == HEALTH_LOG_LINES {
+                    eprintln!("vf-firmware: further bus health changes are not logged");
+                }
+            }
+            if h != BusHealth::Down {
+                self.down_logged = false;
+            }
+            self.health = h;
+        }
+        self.node.set_bus_health(h);
+    }
+
+    /// A receive failed: with the interface down that is the outage the node already holds
+    /// its safe state for (logged once, the loop goes on); otherwise the end of the loop.
+    fn receive_failed(&mut self, e: &io::Error) -> anyhow::Result<()> {
+        if self.bus.health() != BusHealth::Down {
+            bail!("bus receive failed: {e}");
+        }
+        if !self.down_logged {
+            eprintln!(
+                "vf-firmware: bus receive failed with the interface down ({e}); ticking on in \
+                 the safe state until it is back"
+            );
+            self.down_logged = true;
+        }
+        Ok(())
+    }
+
+    /// Commands the safe state before the process ends.
+    fn shutdown(&mut self) {
+        let mut sent = Sent::default();
+        let mut send = Self::send_all(&mut self.bus, &mut sent);
+        self.node.shutdown(self.now_us, &mut send);
+        drop(send);
+        self.book(sent);
     }
 
     fn tick(&mut self, now_us: u64) {
+        self.now_us = now_us;
         let t0 = rt::now_ns();
-        let mut send = Self::send_all(&mut self.bus, &mut self.tx_errors);
+        let mut sent = Sent::default();
+        let mut send = Self::send_all(&mut self.bus, &mut sent);
         self.node.tick(now_us, &mut send);
         let t1 = rt::now_ns();
+        drop(send);
+        self.book(sent);
         self.compute.record((t1 - t0) as f64 * 1e-3);
         self.ticks += 1;
         if let Some(t) = self.trace.as_mut()
@@ -271,12 +386,21 @@ fn run() -> anyhow::Result<()> {
         misses: 0,
         ticks: 0,
         tx_errors: 0,
+        health: BusHealth::Active,
+        health_logged: 0,
+        down_logged: false,
+        now_us: 0,
+        announced: (0, 0),
     };
     let started = rt::now_ns();
-    let reason = match a.mode {
-        Mode::Lockstep => lockstep(&mut lp, &a, &stop)?,
-        Mode::Realtime => realtime(&mut lp, &a, &stop)?,
+    let ended = match a.mode {
+        Mode::Lockstep => lockstep(&mut lp, &a, &stop),
+        Mode::Realtime => realtime(&mut lp, &a, &stop),
     };
+    // However the loop ended — a signal, the duration, idle, an error — the arms get
+    // SAFE_STOP before the process goes.
+    lp.shutdown();
+    let reason = ended?;
     let elapsed = (rt::now_ns() - started) as f64 * 1e-9;
 
     let nc = *lp.node.counters();
@@ -305,6 +429,8 @@ fn run() -> anyhow::Result<()> {
         node: NodeFigures {
             counters: nc,
             config_version: lp.node.config_version(),
+            boot: lp.announced.0,
+            safe_reasons: lp.announced.1,
         },
         controller: cc,
     };
@@ -336,6 +462,7 @@ fn run() -> anyhow::Result<()> {
 fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String> {
     let idle_ns = (a.idle_timeout * 1e9) as u64;
     let mut last_rx = rt::now_ns();
+    let mut last_health = 0u64;
     let mut pending: Option<(u32, u64)> = None;
     let mut ready: Option<u32> = None;
     let mut sim_now = 0u64;
@@ -343,6 +470,16 @@ fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
         if stop.load(Ordering::Relaxed) {
             drain(lp, sim_now);
             return Ok("signal".into());
+        }
+        // The health once per millisecond of wall time: ticks come as fast as the simulator
+        // sends SYNCs, and none come while the bus is down.
+        let now = rt::now_ns();
+        if now - last_health >= 1_000_000 {
+            last_health = now;
+            lp.update_health();
+            if lp.health == BusHealth::Down {
+                last_rx = now;
+            }
         }
         match lp.bus.recv() {
             Ok(Some(f)) => {
@@ -379,7 +516,10 @@ fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
                 }
                 std::thread::sleep(Duration::from_micros(20));
             }
-            Err(e) => bail!("bus receive failed: {e}"),
+            Err(e) => {
+                lp.receive_failed(&e)?;
+                std::thread::sleep(Duration::from_micros(20));
+            }
         }
     }
 }
@@ -419,8 +559,16 @@ fn realtime(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
                     lp.receive(&f, now_us);
                 }
                 Ok(None) => break,
-                Err(e) => bail!("bus receive failed: {e}"),
+                Err(e) => {
+                    lp.receive_failed(&e)?;
+                    break;
+                }
             }
+        }
+        // After the receives (error frames among them), before the tick that acts on it.
+        lp.update_health();
+        if lp.health == BusHealth::Down {
+            last_rx = wake;
         }
         lp.tick(now_us);
         let done = rt::now_ns();

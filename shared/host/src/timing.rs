@@ -50,6 +50,12 @@ pub struct NodeFigures {
     pub counters: NodeCounters,
     /// Version of the configuration in use (0: none uploaded).
     pub config_version: u16,
+    /// The node's boot counter, as its last `Status` announced it (a restart shows as a
+    /// different value).
+    pub boot: u32,
+    /// Why the node was in its safe state at exit (`shared::wire::messages::safe_reasons`
+    /// bits), as its last `Status` announced them: after the shutdown, `SHUTDOWN` among them.
+    pub safe_reasons: u16,
 }
 
 /// The whole report.
