@@ -90,4 +90,14 @@ fn firmware_rides_out_a_bus_that_goes_down() {
     );
     assert_eq!(report.exit_reason, "duration", "{report:?}");
     assert!(report.frames_rx > 0, "the firmware never heard the peer");
+    // The outage was a bus fault, the node held its safe state for it, and said at exit that
+    // it was shutting down.
+    use shared::wire::messages::safe_reasons::{BUS_FAULT, SHUTDOWN};
+    assert!(report.node.counters.bus_faults >= 1, "{report:?}");
+    assert_eq!(
+        report.node.safe_reasons & (BUS_FAULT | SHUTDOWN),
+        BUS_FAULT | SHUTDOWN,
+        "safe reasons at exit {:#06x}",
+        report.node.safe_reasons
+    );
 }

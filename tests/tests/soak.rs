@@ -116,7 +116,11 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
         let now = u64::from(k) * 1000;
         if k % 10_000 == 0 {
             version += 1;
-            let gain = if version.is_multiple_of(2) { 1200.0 } else { 1500.0 };
+            let gain = if version.is_multiple_of(2) {
+                1200.0
+            } else {
+                1500.0
+            };
             send_upload(&mut peer, version, gain, &mut upload_times);
         }
         if k % 33 == 1 {
