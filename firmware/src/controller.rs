@@ -506,6 +506,9 @@ impl Controller {
         // Period from the time argument, clamped against clock jumps. Written out rather than
         // `f32::clamp`, which panics for `min > max` — impossible for a validated config, but
         // not provable to the optimiser; this keeps the tick free of panic paths.
+        // The first tick has no measured period: its torques may not step at all (the
+        // rate limit's bound is the time that really passed, never an assumed one).
+        let measured = self.last_now.is_some();
         let dt = match self.last_now {
             Some(prev) => {
                 let (x, hi) = (now_us.saturating_sub(prev) as f32 * 1e-6, 4.0 * cfg.period);
@@ -688,7 +691,11 @@ impl Controller {
 
         // 7. Torque guards: non-finite, limits, rate (the compiled ceiling bounds the rate
         // even if a configuration path were wrong).
-        let max_step = cfg.max_torque_rate.min(self.env.max_torque_rate) * dt;
+        let max_step = if measured {
+            cfg.max_torque_rate.min(self.env.max_torque_rate) * dt
+        } else {
+            0.0
+        };
         for (i, tgt) in target.iter().enumerate() {
             let mut t = SVector::<f32, 7>::from_column_slice(tgt);
             if safety::zero_if_nonfinite(&mut t) {

@@ -291,7 +291,9 @@ fn controller_fuses_vision_and_trajectory() {
         vision: &vision_in,
         hold: 0,
     };
-    let out = c.step(0, &inputs);
+    // The first tick has no measured period, so its torques cannot step yet: take the second.
+    let _ = c.step(0, &inputs);
+    let out = c.step(1000, &inputs);
     assert_eq!(out.status.mode, firmware::Mode::Running, "{:?}", out.status);
     let t = &out.telemetry;
     assert!((t.w_pb[0] - 300.0).abs() < 0.5, "w_pb {:?}", t.w_pb);
@@ -312,7 +314,8 @@ fn controller_fuses_vision_and_trajectory() {
     let mut cfg2 = cfg;
     cfg2.enable = FixtureEnable::NONE;
     c.set_config(cfg2).unwrap();
-    let out = c.step(1000, &arms(Some(js), Some(js)));
+    // The fixture blends out at its slew rate (1 N per tick); it was below 0.05 N.
+    let out = c.step(2000, &arms(Some(js), Some(js)));
     assert_eq!(out.telemetry.w_vf, [0.0; 6]);
 }
 

@@ -103,6 +103,8 @@ mod image {
                 remote: (flags & 8 != 0).then(|| vread(unsafe { addr_of!((*mb).remote) })),
                 input: (flags & 16 != 0).then(|| vread(unsafe { addr_of!((*mb).input) })),
                 vision: &vision[..n],
+                // Opaque to the optimiser like every other input: the node's hold reasons.
+                hold: (flags >> 16) as u16,
             };
             let o = c.step(vread(unsafe { addr_of!((*mb).now_us) }), &inputs);
             // SAFETY: `out` points to a static of type Outputs.
