@@ -240,19 +240,37 @@ pub const VELOCITY_FACTOR: f32 = 1.5;
 
 use shared::wire::messages::safe_reasons;
 
-/// True when `s` is a state the arm can be in: finite, inside the position limits (with
-/// [`POSITION_MARGIN`]) and below [`VELOCITY_FACTOR`] times the velocity limits.
-fn plausible(limits: &shared::kinematics::JointLimits<f32>, s: &JointState) -> bool {
-    let pos = s.q.iter().enumerate().all(|(i, &q)| {
-        q >= limits.position_min[i] - POSITION_MARGIN
-            && q <= limits.position_max[i] + POSITION_MARGIN
-    });
-    let vel =
-        s.dq.iter()
-            .zip(limits.velocity_max.iter())
-            .all(|(&v, &m)| v.abs() <= m * VELOCITY_FACTOR);
-    // Comparisons are false for NaN, so a non-finite entry fails one of them.
-    pos && vel
+/// The range of joint states an arm can be in, from its model's limits (computed once per
+/// configuration, not per tick).
+#[derive(Debug, Clone, Copy, Default)]
+struct Plausible {
+    q_lo: [f32; 7],
+    q_hi: [f32; 7],
+    dq_max: [f32; 7],
+}
+
+impl Plausible {
+    fn of(limits: &shared::kinematics::JointLimits<f32>) -> Self {
+        let mut p = Self::default();
+        for i in 0..7 {
+            p.q_lo[i] = limits.position_min[i] - POSITION_MARGIN;
+            p.q_hi[i] = limits.position_max[i] + POSITION_MARGIN;
+            p.dq_max[i] = limits.velocity_max[i] * VELOCITY_FACTOR;
+        }
+        p
+    }
+
+    /// True when `s` is a state the arm can be in: inside the position limits (with
+    /// [`POSITION_MARGIN`]) and below [`VELOCITY_FACTOR`] times the velocity limits.
+    /// Comparisons are false for NaN, so a non-finite entry fails.
+    fn holds(&self, s: &JointState) -> bool {
+        let mut ok = true;
+        for i in 0..7 {
+            ok &= s.q[i] >= self.q_lo[i] && s.q[i] <= self.q_hi[i];
+            ok &= s.dq[i] <= self.dq_max[i] && s.dq[i] >= -self.dq_max[i];
+        }
+        ok
+    }
 }
 
 /// The fixture controller. All state is inline and fixed-size.
@@ -276,6 +294,7 @@ pub struct Controller {
     /// The fixture wrench the arm felt last tick (after the tank's scale), for the tank.
     w_vf_applied: Vector6<f32>,
     tank: crate::tank::Tank,
+    plausible: [Plausible; 2],
     /// Energy the coupling's damper dissipated in the last period (J), for the tank.
     dissipated: f32,
     env: Envelope,
@@ -350,6 +369,7 @@ impl Controller {
             w_vf_applied: Vector6::zeros(),
             tank: crate::tank::Tank::new(cfg.tank_capacity),
             dissipated: 0.0,
+            plausible: [Plausible::default(); 2],
             env,
         };
         c.set_config(cfg)?;
@@ -397,6 +417,9 @@ impl Controller {
             }
         }
         self.tank.set_capacity(cfg.tank_capacity);
+        for (p, arm) in self.plausible.iter_mut().zip(self.arms.iter()) {
+            *p = Plausible::of(arm.limits());
+        }
         self.cfg = cfg;
         Ok(())
     }
@@ -563,10 +586,10 @@ impl Controller {
             .enumerate()
             .take(watched)
         {
-            let limits = *self.arms[i].limits();
+            let range = self.plausible[i];
             let ch = &mut self.channels[i];
             match js {
-                Some(s) if s.is_finite() && plausible(&limits, &s) => {
+                Some(s) if range.holds(&s) => {
                     ch.last = Some(s);
                     ch.missing = 0;
                     ch.bad_hold = ch.bad_hold.saturating_sub(1);

@@ -29,11 +29,11 @@ pub fn saturate_wrench_factors(w: &mut Vector6<f32>, max_force: f32, max_moment:
         .into_iter()
         .enumerate()
     {
-        let n = shared::fastmath::sqrtf(
-            w[off] * w[off] + w[off + 1] * w[off + 1] + w[off + 2] * w[off + 2],
-        );
-        if n > max {
-            let k = max / n;
+        let n2 = w[off] * w[off] + w[off + 1] * w[off + 1] + w[off + 2] * w[off + 2];
+        // The square root only when the part is over its limit: the common case costs a
+        // comparison (a NaN part compares false either way, as before).
+        if n2 > max * max {
+            let k = max / shared::fastmath::sqrtf(n2);
             for i in off..off + 3 {
                 w[i] *= k;
             }
