@@ -385,21 +385,7 @@ fn replayed_and_old_camera_frames_are_not_fresh() {
 #[test]
 fn heartbeats_of_other_nodes_are_consumed() {
     let mut r = running(&vision_cfg());
-    let hb = |node| {
-        Message::Status(Status {
-            node,
-            tick: 0,
-            state: NodeState::Ok,
-            flags: 0,
-            frames_rx: 0,
-            frames_tx: 0,
-            errors: 0,
-            config_version: 0,
-            boot: 1,
-            safe_reasons: 0,
-            heartbeat_lost: 0,
-        })
-    };
+    let hb = |node| common::heartbeat(node, 0);
     r.deliver(&hb(NodeRole::Perception));
     for _ in 0..299 {
         r.step();

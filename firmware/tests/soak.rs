@@ -31,7 +31,7 @@ use shared::frame::Frame;
 use shared::kinematics::ArmModel;
 use shared::wire::codec::{Encoder, Reassembler};
 use shared::wire::messages::{
-    JointState, Message, NodeState, Status, TableKind, VisionExpert, VisionFrameEnd, joint_flags,
+    JointState, Message, TableKind, VisionExpert, VisionFrameEnd, joint_flags,
 };
 use shared::wire::{Arm, NodeRole, table};
 
@@ -145,19 +145,7 @@ fn the_node_stays_safe_and_fresh_on_a_faulty_bus() {
         }
         if n % 100 == 0 {
             for node_role in [NodeRole::RemoteDrives, NodeRole::Perception, NodeRole::Host] {
-                to_node.push(Message::Status(Status {
-                    node: node_role,
-                    tick: n,
-                    state: NodeState::Ok,
-                    flags: 0,
-                    frames_rx: 0,
-                    frames_tx: 0,
-                    errors: 0,
-                    config_version: 0,
-                    boot: 1,
-                    safe_reasons: 0,
-                    heartbeat_lost: 0,
-                }));
+                to_node.push(common::heartbeat(node_role, n));
             }
         }
         if n % 5000 == 1 && upload.is_none() {

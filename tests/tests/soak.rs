@@ -21,7 +21,6 @@ use shared::wire::Arm;
 use shared::wire::messages::{
     JointState, Message, Sync, TableKind, VisionExpert, VisionFrameEnd, joint_flags,
 };
-use shared::wire::table;
 use shared_host::harness::{
     FirmwareArgs, FirmwareProcess, LoopMode, Output, Peer, RxFaults, UploadPolicy, upload,
 };
@@ -45,10 +44,7 @@ fn ticks() -> u32 {
 }
 
 fn config_bytes(c: &Config) -> Vec<u8> {
-    let mut buf = vec![0u8; table::CONFIG_MAX_LEN];
-    let n = table::encode_config(c, &mut buf).unwrap();
-    buf.truncate(n);
-    buf
+    shared_host::harness::encode_config(c).unwrap()
 }
 
 #[test]

@@ -255,6 +255,23 @@ impl Rig {
     }
 }
 
+/// A heartbeat (`Status`, state Ok) of `node`.
+pub fn heartbeat(node: shared::wire::NodeRole, tick: u32) -> Message {
+    Message::Status(shared::wire::messages::Status {
+        node,
+        tick,
+        state: shared::wire::messages::NodeState::Ok,
+        flags: 0,
+        frames_rx: 0,
+        frames_tx: 0,
+        errors: 0,
+        config_version: 0,
+        boot: 1,
+        safe_reasons: 0,
+        heartbeat_lost: 0,
+    })
+}
+
 /// Norm of the force part of a wrench.
 pub fn force(w: &[f32; 6]) -> f32 {
     (w[0] * w[0] + w[1] * w[1] + w[2] * w[2]).sqrt()
