@@ -8,8 +8,10 @@
 //! that are lost), and on a lossy bus a lost chunk costs one resend, not the run. A nack that
 //! a lost or damaged frame explains (out of order, length or CRC mismatch, unknown version,
 //! busy) is answered the same way; one that no resend can cure (too long, does not decode,
-//! invalid kind) ends the upload. Resending the same version is harmless: the receiver
-//! restarts on every `TableBegin`.
+//! invalid kind) ends the upload. A curable nack is waited out until the attempt's resend time
+//! (the rest of that attempt is still arriving and would only draw more nacks). Resending the
+//! same version is harmless: the receiver restarts on every `TableBegin` of it, and re-acks a
+//! table it already installed.
 
 use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -190,30 +192,34 @@ pub fn upload<B: RecvTimeout>(
         stats.attempts += 1;
         let resend_at = (Instant::now() + wait).min(deadline);
         wait = (wait * 2).min(policy.max_resend.max(policy.resend));
-        let answer = loop {
+        // Until the resend time: an ack ends the upload, an incurable nack fails it, a curable
+        // one is counted and waited out (the rest of this attempt is still on its way and
+        // would only draw more nacks; resending at once would answer those too).
+        let mut nacked = false;
+        loop {
             let left = resend_at.saturating_duration_since(Instant::now());
             if left.is_zero() || stop.load(Ordering::Relaxed) {
-                break None;
+                break;
             }
             match peer.recv(left.min(Duration::from_millis(50)))? {
                 Some(Message::TableAck(a)) if a.version == version && a.kind == kind => {
-                    break Some(Ok(()));
+                    return Ok(stats);
                 }
-                Some(Message::TableNack(n)) if n.version == version => break Some(Err(n.reason)),
+                Some(Message::TableNack(n)) if n.version == version => {
+                    if !curable(n.reason) {
+                        return Err(UploadError::Rejected {
+                            kind,
+                            version,
+                            reason: n.reason,
+                        });
+                    }
+                    if !nacked {
+                        stats.nacks += 1;
+                        nacked = true;
+                    }
+                }
                 _ => {}
             }
-        };
-        match answer {
-            Some(Ok(())) => return Ok(stats),
-            Some(Err(reason)) if !curable(reason) => {
-                return Err(UploadError::Rejected {
-                    kind,
-                    version,
-                    reason,
-                });
-            }
-            Some(Err(_)) => stats.nacks += 1,
-            None => {}
         }
         stats.unanswered_frames += peer.tx() - before;
     }
