@@ -259,6 +259,18 @@ impl FirmwareProcess {
         }
     }
 
+    /// Kills it at once (SIGKILL) and reaps it: a crash or a power cut, for the tests of what
+    /// its peers do when the firmware vanishes without a word (no safe-state commands, no
+    /// timing report). `None` when it had already exited.
+    pub fn kill(&mut self) -> Option<ExitStatus> {
+        let mut c = self.child.take()?;
+        if let Ok(Some(s)) = c.try_wait() {
+            return Some(s);
+        }
+        let _ = c.kill();
+        c.wait().ok()
+    }
+
     /// The timing report it wrote on exit (`--timing-out`), `None` when it was not asked for.
     pub fn timing(&self) -> Option<Result<TimingReport, TimingError>> {
         self.timing.as_deref().map(TimingReport::read)
