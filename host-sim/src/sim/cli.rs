@@ -53,8 +53,9 @@ pub struct RunArgs {
     /// Output directory.
     #[arg(long, default_value = "out")]
     pub out: PathBuf,
-    /// Control rate (Hz).
-    #[arg(long, default_value_t = 1000.0)]
+    /// Control rate (Hz), 100 to 20000: the firmware's compiled envelope allows control
+    /// periods up to 10 ms and refuses a configuration with a longer one.
+    #[arg(long, default_value_t = 1000.0, value_parser = control_rate)]
     pub rate: f64,
     /// Longest simulated time of one trial (s) before it fails with `timeout`.
     #[arg(long, default_value_t = 90.0)]
@@ -88,6 +89,25 @@ pub struct RunArgs {
     /// Do not draw a progress bar.
     #[arg(long)]
     pub quiet: bool,
+}
+
+/// The slowest control rate the firmware's envelope accepts: its longest period is 10 ms.
+const MIN_RATE_HZ: f64 = 100.0;
+/// The fastest rate `vf-firmware` runs (its own `--rate` limit).
+const MAX_RATE_HZ: f64 = 20_000.0;
+
+/// A control rate in [100, 20000] Hz.
+fn control_rate(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (MIN_RATE_HZ..=MAX_RATE_HZ).contains(&v) => Ok(v),
+        Ok(v) if v.is_finite() && v > 0.0 && v < MIN_RATE_HZ => Err(format!(
+            "{v} Hz is below {MIN_RATE_HZ} Hz: the firmware's envelope allows control periods up to 10 ms, so it would refuse the configuration"
+        )),
+        Ok(v) => Err(format!(
+            "{v} is not a control rate in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz"
+        )),
+        Err(e) => Err(e.to_string()),
+    }
 }
 
 fn positive_hz(s: &str) -> Result<f64, String> {
@@ -250,4 +270,21 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
         anyhow::bail!("run aborted: {why}");
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rates_outside_the_firmware_envelope_are_refused_with_the_reason() {
+        assert_eq!(control_rate("100"), Ok(100.0));
+        assert_eq!(control_rate("1000"), Ok(1000.0));
+        let e = control_rate("50").expect_err("50 Hz");
+        assert!(e.contains("below 100 Hz") && e.contains("10 ms"), "{e}");
+        for bad in ["0", "-5", "inf", "NaN", "20001"] {
+            assert!(control_rate(bad).is_err(), "{bad}");
+        }
+        assert!(control_rate("fast").is_err());
+    }
 }

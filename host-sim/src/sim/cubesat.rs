@@ -25,7 +25,7 @@ use shared_host::harness::encode_config;
 
 use super::arm_node::{ArmNode, remote_tool};
 use super::contact::{Backplane, ContactState, InsertionOutcome};
-use super::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial};
+use super::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial, stall_bound};
 use super::frames::{FirmwareFrames, compose, inverse, to_f32};
 use super::ik::{self, IkOptions};
 use super::link::Link;
@@ -291,6 +291,7 @@ pub(crate) fn trial(
         remote_tool: to_f32(fwf.remote_tool.to_array()),
         input_tool: to_f32(fwf.input_tool.to_array()),
         period: period as f32,
+        stall_bound: stall_bound(opts.rate_hz),
         l_xyz: opts.gate_length as f32,
         ..Config::default()
     };

@@ -115,6 +115,15 @@ pub(crate) trait Scenario {
     }
 }
 
+/// The control period of `rate_hz` and a stall bound consistent with it: a tick more than
+/// three periods (at least 5 ms: scheduling jitter of a loaded host) after the previous one
+/// is a stall, capped at the envelope's 20 ms ceiling. It must exceed the period, which holds
+/// for every rate the CLI accepts (≥ 100 Hz, period ≤ 10 ms).
+pub(crate) fn stall_bound(rate_hz: f64) -> f32 {
+    let period = 1.0 / rate_hz;
+    (3.0 * period).clamp(5e-3, 20e-3) as f32
+}
+
 /// Which trial of a run.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct TrialId {
@@ -371,4 +380,20 @@ pub(crate) fn run_trial<S: Scenario>(
         aborted,
         feedback: fb,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_stall_bound_fits_the_period_and_the_envelope() {
+        assert_eq!(stall_bound(1000.0), 5e-3);
+        assert_eq!(stall_bound(250.0), 12e-3);
+        assert_eq!(stall_bound(100.0), 20e-3);
+        for rate in [100.0, 150.0, 333.0, 1000.0, 4000.0, 20_000.0] {
+            let b = stall_bound(rate);
+            assert!(f64::from(b) > 1.0 / rate && b <= 0.02, "{rate} Hz: {b}");
+        }
+    }
 }

@@ -20,7 +20,7 @@ use super::{DISC_ORDER, DISC_RADIUS, GRIPPER_RADIUS, PickPlaceOptions};
 use crate::scenario::pick_place::PickPlaceLayout;
 use crate::sim::arm_node::{ArmNode, remote_tool};
 use crate::sim::comanip_operator::{ComanipOperator, Step};
-use crate::sim::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial};
+use crate::sim::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial, stall_bound};
 use crate::sim::frames::{FirmwareFrames, to_f32};
 use crate::sim::ik::{self, IkOptions};
 use crate::sim::link::Link;
@@ -183,6 +183,7 @@ pub(super) fn trial(
         remote_tool: to_f32(frames.remote_tool.to_array()),
         input_tool: to_f32(frames.input_tool.to_array()),
         period: period as f32,
+        stall_bound: stall_bound(ro.rate_hz),
         ..Config::default()
     };
     let mut uploads = vec![(
