@@ -17,14 +17,21 @@
 //! [`BRAKE_DAMPING`] instead (the brakes of a real LWR); a missing command is held for
 //! [`HOLD_TICKS`] cycles and then replaced by the same damping, with `COMMAND_STALE` set in the
 //! joint state flags.
+//!
+//! Like every CAN node of the setup the drives announce themselves with a `Status` heartbeat
+//! at 10 Hz ([`ArmNode::heartbeat`]); the controller watches it and reports a silent node in
+//! its own `Status::heartbeat_lost`.
 
 use nalgebra::{Matrix3, UnitQuaternion, Vector3, Vector6};
 use shared::Pose;
 use shared::kinematics::{ArmModel, JOINTS, JointVector};
-use shared::wire::Arm;
-use shared::wire::messages::{JointState, Message, TorqueCommand, joint_flags, torque_flags};
+use shared::wire::messages::{
+    JointState, Message, NodeState, Status, TorqueCommand, joint_flags, torque_flags,
+};
+use shared::wire::{Arm, NodeRole};
 
 use super::dynamics::{ArmDynamics, JointStateF64, Payload};
+use super::link::RoleFrames;
 
 /// Flange → remote TCP: the gripper (0.12 m) plus the held subsystem down to its connector
 /// face (0.08 m) along the flange z axis: 0.20 m, no rotation. The TCP's z axis is the
@@ -221,6 +228,26 @@ impl ArmNode {
             q: self.state.q.map(|x| x as f32).into(),
             dq: self.state.dq.map(|x| x as f32).into(),
             flags,
+        })
+    }
+
+    /// The drives' heartbeat at `tick`: running (`Ok`: they apply commands, or brake on their
+    /// own when none comes — that is their normal behaviour, not a fault of theirs), the
+    /// frames they sent and received (`frames`, kept by the link), no decoder of their own
+    /// (errors 0), nothing uploaded to them (`config_version` 0), and the run's `boot`.
+    pub(crate) fn heartbeat(&self, tick: u32, boot: u32, frames: RoleFrames) -> Message {
+        Message::Status(Status {
+            node: NodeRole::drives_of(self.arm),
+            tick,
+            state: NodeState::Ok,
+            flags: 0,
+            frames_rx: frames.rx as u32,
+            frames_tx: frames.tx as u32,
+            errors: 0,
+            config_version: 0,
+            boot,
+            safe_reasons: 0,
+            heartbeat_lost: 0,
         })
     }
 

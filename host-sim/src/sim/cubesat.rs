@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use shared::Pose;
 use shared::config::Config;
 use shared::kinematics::ArmModel;
+use shared::wire::NodeRole;
 use shared::wire::cov::{pack6, unpack6};
 use shared::wire::messages::{Message, TableKind, VisionExpert, VisionFrameEnd};
 use shared::wire::table::{self, TrajectorySample};
@@ -227,6 +228,16 @@ impl Scenario for World<'_> {
             return Ok(Flow::Done);
         }
         Ok(Flow::Continue)
+    }
+
+    /// The perception PC, while a camera pipeline runs (the camera and its detector are a
+    /// node of their own on the bus, seed 000 Fig. 2).
+    fn simulated_nodes(&self) -> Vec<NodeRole> {
+        if self.vision.is_some() {
+            vec![NodeRole::Perception]
+        } else {
+            Vec::new()
+        }
     }
 
     fn progress(&self, arms: &[ArmNode]) -> String {

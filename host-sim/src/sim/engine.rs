@@ -9,12 +9,20 @@
 //! 1. A Ctrl-C or a firmware that exited ends the trial (`aborted`); the bus log's clock
 //!    moves to `k · period`.
 //! 2. [`Scenario::before_sync`] (e.g. the camera frame: `VisionExpert × n`, `VisionFrameEnd`).
-//! 3. Lockstep: `Sync{k}` and every arm's `JointState{k}`, then wait until every arm has its
-//!    `TorqueCommand`. Real time: wait for the last arm's command (the firmware's cycle
+//! 3. Lockstep: `Sync{k}` and every arm's `JointState{k}`, the heartbeats when due, then wait
+//!    until every arm has its `TorqueCommand`. Real time: wait for the last arm's command (the firmware's cycle
 //!    marker), take in what is already queued (the newest command wins; skipped cycles count
 //!    as late), and answer with the joint states after the physics.
 //! 4. [`Scenario::step`]: the drives apply the commands while the physics integrates one
 //!    period.
+//!
+//! ## Heartbeats
+//! The simulator plays several CAN nodes (both arms' drives, the host, and the perception PC
+//! when the scenario has a camera) and each announces itself with a `Status` at 10 Hz, as the
+//! controller's heartbeat consumer expects: every `rate/10` ticks in lockstep (simulated time
+//! is the firmware's clock there), every 100 ms of wall time in real time. They go through
+//! the one [`Link`], after the tick's `Sync` and joint states: a firmware that has just
+//! started hears a `Sync` first, so its clock is set before it stamps a heartbeat.
 
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -23,11 +31,11 @@ use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use shared::wire::NodeRole;
-use shared::wire::messages::{Message, Sync, TableKind, unwrap_tick16};
+use shared::wire::messages::{Message, NodeState, Status, Sync, TableKind, unwrap_tick16};
 use shared_host::harness::{FirmwareArgs, FirmwareProcess, Output, UploadPolicy, upload};
 
 use super::arm_node::ArmNode;
-use super::link::Link;
+use super::link::{Link, RoleFrames};
 use super::options::{FirmwareLaunch, Mode, RunOptions};
 use super::report::LinkFigures;
 
@@ -53,6 +61,8 @@ pub(crate) struct Feedback {
     pub(crate) max_vf: f64,
     /// The firmware's wire error count (latest controller `Status`).
     pub(crate) fw_errors: Option<u32>,
+    /// Union of the `heartbeat_lost` bits of every controller `Status`.
+    pub(crate) heartbeat_lost: u8,
 }
 
 impl Feedback {
@@ -69,6 +79,7 @@ impl Feedback {
             }
             Message::Status(s) if s.node == NodeRole::Controller => {
                 self.fw_errors = Some(s.errors);
+                self.heartbeat_lost |= s.heartbeat_lost;
             }
             _ => {}
         }
@@ -113,6 +124,12 @@ pub(crate) trait Scenario {
     fn progress(&self, _arms: &[ArmNode]) -> String {
         String::new()
     }
+
+    /// The simulated nodes this scenario plays besides the arms' drives and the host, whose
+    /// heartbeats the engine sends too (the perception PC while a camera pipeline runs).
+    fn simulated_nodes(&self) -> Vec<NodeRole> {
+        Vec::new()
+    }
 }
 
 /// The control period of `rate_hz` and a stall bound consistent with it: a tick more than
@@ -122,6 +139,89 @@ pub(crate) trait Scenario {
 pub(crate) fn stall_bound(rate_hz: f64) -> f32 {
     let period = 1.0 / rate_hz;
     (3.0 * period).clamp(5e-3, 20e-3) as f32
+}
+
+/// The `Status` heartbeat of the simulated node `role` (not the drives: [`ArmNode::heartbeat`]).
+/// Running (`Ok`), its frames (`frames`, kept by the link), `errors` of its decoder (the
+/// host's is the link's), nothing uploaded to it, the run's `boot`; it consumes no heartbeats.
+fn node_status(role: NodeRole, tick: u32, boot: u32, frames: RoleFrames, errors: u32) -> Message {
+    Message::Status(Status {
+        node: role,
+        tick,
+        state: NodeState::Ok,
+        flags: 0,
+        frames_rx: frames.rx as u32,
+        frames_tx: frames.tx as u32,
+        errors,
+        config_version: 0,
+        boot,
+        safe_reasons: 0,
+        heartbeat_lost: 0,
+    })
+}
+
+/// When the simulated nodes' heartbeats are due: every `rate/10` ticks in lockstep, every
+/// 100 ms of wall time in real time.
+struct HeartbeatClock {
+    every_ticks: u64,
+    next: Option<Instant>,
+}
+
+/// The heartbeat period of the simulated nodes (10 Hz, as the firmware's consumer expects).
+const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
+
+impl HeartbeatClock {
+    fn new(mode: Mode, rate_hz: f64) -> Self {
+        Self {
+            every_ticks: (rate_hz * HEARTBEAT_PERIOD.as_secs_f64()).round().max(1.0) as u64,
+            next: (mode == Mode::Realtime).then(Instant::now),
+        }
+    }
+
+    fn due(&mut self, k: u64) -> bool {
+        match self.next.as_mut() {
+            None => (k - 1).is_multiple_of(self.every_ticks),
+            Some(next) => {
+                let now = Instant::now();
+                if now < *next {
+                    return false;
+                }
+                *next = (*next + HEARTBEAT_PERIOD).max(now);
+                true
+            }
+        }
+    }
+}
+
+/// Sends the heartbeats of every simulated node: the arms' drives, the scenario's other
+/// nodes, the host. Returns how many.
+fn send_heartbeats<S: Scenario>(
+    link: &mut Link,
+    k: u64,
+    arms: &[ArmNode],
+    scenario: &S,
+) -> anyhow::Result<u64> {
+    let (tick, boot) = (k as u32, link.boot());
+    let mut n = 0;
+    for a in arms {
+        let hb = a.heartbeat(tick, boot, link.role_frames(NodeRole::drives_of(a.arm())));
+        link.send(&hb)?;
+        n += 1;
+    }
+    for role in scenario.simulated_nodes() {
+        link.send(&node_status(role, tick, boot, link.role_frames(role), 0))?;
+        n += 1;
+    }
+    let errors = link.counters().errors;
+    let host = node_status(
+        NodeRole::Host,
+        tick,
+        boot,
+        link.role_frames(NodeRole::Host),
+        errors,
+    );
+    link.send(&host)?;
+    Ok(n + 1)
 }
 
 /// Which trial of a run.
@@ -222,6 +322,8 @@ pub(crate) fn run_trial<S: Scenario>(
     let mut late = 0u64;
     let mut ticks = 0u64;
     let mut last_cmd_tick = 0u32;
+    let mut heartbeats = 0u64;
+    let mut hb_clock = HeartbeatClock::new(opts.mode, opts.rate_hz);
     let take = |m: &Message, arms: &mut [ArmNode], fb: &mut Feedback, sc: &mut S| {
         if matches!(m, Message::TorqueCommand(_)) {
             for a in arms.iter_mut() {
@@ -260,6 +362,9 @@ pub(crate) fn run_trial<S: Scenario>(
                 }))?;
                 for a in arms.iter() {
                     link.send(&a.joint_state(k as u32))?;
+                }
+                if hb_clock.due(k) {
+                    heartbeats += send_heartbeats(link, k, arms, scenario)?;
                 }
                 let all_fresh = |arms: &[ArmNode]| arms.iter().all(ArmNode::has_fresh_command);
                 let deadline = Instant::now() + opts.peer_timeout;
@@ -342,6 +447,9 @@ pub(crate) fn run_trial<S: Scenario>(
             for a in arms.iter() {
                 link.send(&a.joint_state(last_cmd_tick))?;
             }
+            if hb_clock.due(k) {
+                heartbeats += send_heartbeats(link, k, arms, scenario)?;
+            }
         }
         if flow == Flow::Done {
             break;
@@ -374,6 +482,10 @@ pub(crate) fn run_trial<S: Scenario>(
             firmware_frame_errors: fb.fw_errors,
             bus_dropped: c.dropped,
             tick_compute_us: timing.as_ref().map(|t| t.compute_us.into()),
+            heartbeats_sent: heartbeats,
+            heartbeat_lost: fb.heartbeat_lost,
+            heartbeats_lost: timing.as_ref().map(|t| t.node.counters.heartbeats_lost),
+            firmware_node: timing.as_ref().map(|t| t.node),
             firmware_exit,
             timing_error,
         },
@@ -387,6 +499,29 @@ mod tests {
     use super::*;
 
     #[test]
+    fn heartbeats_are_due_at_ten_hertz_of_simulated_time_in_lockstep() {
+        for (rate, every) in [(1000.0, 100), (100.0, 10), (333.0, 33), (20_000.0, 2000)] {
+            let mut c = HeartbeatClock::new(Mode::Lockstep, rate);
+            let due: Vec<u64> = (1..=3 * every + 1).filter(|&k| c.due(k)).collect();
+            assert_eq!(
+                due,
+                [1, every + 1, 2 * every + 1, 3 * every + 1],
+                "{rate} Hz"
+            );
+        }
+    }
+
+    #[test]
+    fn heartbeats_are_due_every_100_ms_of_wall_time_in_real_time() {
+        let mut c = HeartbeatClock::new(Mode::Realtime, 1000.0);
+        assert!(c.due(1), "the first at once");
+        assert!(!c.due(2), "not again within the period");
+        std::thread::sleep(HEARTBEAT_PERIOD);
+        assert!(c.due(3));
+        assert!(!c.due(4));
+    }
+
+    #[test]
     fn the_stall_bound_fits_the_period_and_the_envelope() {
         assert_eq!(stall_bound(1000.0), 5e-3);
         assert_eq!(stall_bound(250.0), 12e-3);
@@ -395,5 +530,24 @@ mod tests {
             let b = stall_bound(rate);
             assert!(f64::from(b) > 1.0 / rate && b <= 0.02, "{rate} Hz: {b}");
         }
+    }
+
+    #[test]
+    fn simulated_nodes_announce_themselves_honestly() {
+        let frames = RoleFrames { rx: 7, tx: 9 };
+        let Message::Status(s) = node_status(NodeRole::Perception, 42, 1234, frames, 0) else {
+            panic!("a status");
+        };
+        assert_eq!(
+            (s.node, s.tick, s.state, s.boot, s.config_version),
+            (NodeRole::Perception, 42, NodeState::Ok, 1234, 0)
+        );
+        assert_eq!((s.frames_rx, s.frames_tx, s.safe_reasons), (7, 9, 0));
+        // What the firmware decodes is what was sent.
+        let mut enc = shared::wire::codec::Encoder::new();
+        let mut frames = Vec::new();
+        enc.encode(&Message::Status(s), &mut |f| frames.push(f))
+            .expect("encodes");
+        assert_eq!(frames.len(), 1, "one CAN FD frame");
     }
 }

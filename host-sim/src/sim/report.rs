@@ -48,6 +48,16 @@ pub struct LinkFigures {
     pub bus_dropped: u64,
     /// Tick compute time from the firmware's timing report (µs).
     pub tick_compute_us: Option<Percentiles>,
+    /// Heartbeats (`Status`) the simulated nodes sent.
+    pub heartbeats_sent: u64,
+    /// Union of the `heartbeat_lost` bits of every controller `Status` (bit n: node n,
+    /// `NodeRole` index); 0 when the firmware never missed a heartbeat of ours.
+    pub heartbeat_lost: u8,
+    /// Heartbeat timeouts the firmware counted (its timing report; `None` without one).
+    pub heartbeats_lost: Option<u32>,
+    /// The firmware node's counters from its timing report (uploads, stale states, stalls…).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub firmware_node: Option<shared_host::timing::NodeFigures>,
     /// How the firmware process ended.
     pub firmware_exit: String,
     /// Why the firmware's timing report could not be read, if it could not.
