@@ -86,6 +86,10 @@ pub struct RunArgs {
     /// fixtures) or `flange` (identity tools; the simulator converts every pose it sends).
     #[arg(long, value_enum, default_value_t = FirmwareTcp::Tool)]
     pub firmware_tcp: FirmwareTcp,
+    /// How long the firmware may leave a tick unanswered (s) before the run is aborted; in
+    /// lockstep the tick is sent again every 200 ms meanwhile (a restarted firmware needs it).
+    #[arg(long, default_value_t = 3.0, value_parser = positive_seconds)]
+    pub peer_timeout: f64,
     /// Do not draw a progress bar.
     #[arg(long)]
     pub quiet: bool,
@@ -106,6 +110,15 @@ fn control_rate(s: &str) -> Result<f64, String> {
         Ok(v) => Err(format!(
             "{v} is not a control rate in [{MIN_RATE_HZ}, {MAX_RATE_HZ}] Hz"
         )),
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+/// A duration in (0, 3600] s.
+fn positive_seconds(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && v > 0.0 && v <= 3600.0 => Ok(v),
+        Ok(v) => Err(format!("{v} is not a duration in (0, 3600] s")),
         Err(e) => Err(e.to_string()),
     }
 }
@@ -225,6 +238,7 @@ impl RunArgs {
             camera_hz: self.camera_hz,
             gate_length: self.gate_length,
             progress: !self.quiet,
+            peer_timeout: std::time::Duration::from_secs_f64(self.peer_timeout),
             firmware_frames: match self.firmware_tcp {
                 FirmwareTcp::Flange => FirmwareFrames::default(),
                 FirmwareTcp::Tool => FirmwareFrames::sim_tools(),

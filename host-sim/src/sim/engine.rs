@@ -7,14 +7,34 @@
 //!
 //! ## One tick `k`
 //! 1. A Ctrl-C or a firmware that exited ends the trial (`aborted`); the bus log's clock
-//!    moves to `k · period`.
+//!    moves to `k · period`. If the firmware restarted (below), the trial's uploads go
+//!    again first.
 //! 2. [`Scenario::before_sync`] (e.g. the camera frame: `VisionExpert × n`, `VisionFrameEnd`).
 //! 3. Lockstep: `Sync{k}` and every arm's `JointState{k}`, the heartbeats when due, then wait
-//!    until every arm has its `TorqueCommand`. Real time: wait for the last arm's command (the firmware's cycle
-//!    marker), take in what is already queued (the newest command wins; skipped cycles count
-//!    as late), and answer with the joint states after the physics.
+//!    until every arm has its `TorqueCommand` of tick `k`. Real time: wait for the last arm's
+//!    command (the firmware's cycle marker), take in what is already queued (the newest
+//!    command wins; skipped cycles count as late), and answer with the joint states after the
+//!    physics.
 //! 4. [`Scenario::step`]: the drives apply the commands while the physics integrates one
 //!    period.
+//!
+//! ## A firmware that goes away and comes back
+//! The node is safe until configured, so a restarted firmware holds its safe state until the
+//! uploads arrive again. [`FirmwareWatch`] sees the restart in the controller's `Status` (a
+//! new `boot`, `NOT_CONFIGURED`, or `config_version` 0 after the uploads were acknowledged);
+//! the engine counts it and, before the next tick, re-runs the trial's uploads — the same
+//! list and versions: a restarted node has installed nothing, so it accepts any version, and
+//! a node that did not restart acknowledges the same version and bytes again without a swap.
+//!
+//! In lockstep a firmware that does not answer a tick within [`RunOptions::resend_after`] may
+//! be a new process that joined after the tick's frames went out (a bus delivers to the nodes
+//! present at the send): the engine sends that tick's `Sync` and joint states again, every
+//! `resend_after`, until the commands come or [`RunOptions::peer_timeout`] has passed since
+//! the tick began. The world does not advance meanwhile: no physics, no simulated time. A
+//! firmware that is only slow gets the tick twice; its second `Sync` makes it run one extra
+//! tick at the next `Sync`, whose commands carry the next tick's number. Commands are taken
+//! only for the tick they answer, so that costs one tick of one-tick-old commands, not a
+//! permanent offset (`commands_other_tick` counts the ones passed over).
 //!
 //! ## Heartbeats
 //! The simulator plays several CAN nodes (both arms' drives, the host, and the perception PC
@@ -31,13 +51,14 @@ use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use shared::wire::NodeRole;
-use shared::wire::messages::{Message, NodeState, Status, Sync, TableKind, unwrap_tick16};
+use shared::wire::messages::{Message, NodeState, Status, Sync, TableKind, tick16, unwrap_tick16};
 use shared_host::harness::{FirmwareArgs, FirmwareProcess, Output, UploadPolicy, upload};
 
 use super::arm_node::ArmNode;
 use super::link::{Link, RoleFrames};
 use super::options::{FirmwareLaunch, Mode, RunOptions};
 use super::report::LinkFigures;
+use super::watch::FirmwareWatch;
 
 /// The time of one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -52,36 +73,25 @@ pub(crate) struct Tick {
     pub(crate) period: f64,
 }
 
-/// What the firmware's telemetry and status said so far in a trial.
+/// What the firmware's telemetry said so far in a trial (its status: [`FirmwareWatch`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub(crate) struct Feedback {
     /// `|f_VF|` of the latest telemetry (N).
     pub(crate) f_vf: f64,
     /// Largest `|f_VF|` so far (N).
     pub(crate) max_vf: f64,
-    /// The firmware's wire error count (latest controller `Status`).
-    pub(crate) fw_errors: Option<u32>,
-    /// Union of the `heartbeat_lost` bits of every controller `Status`.
-    pub(crate) heartbeat_lost: u8,
 }
 
 impl Feedback {
     fn take(&mut self, m: &Message) {
-        match m {
-            Message::Telemetry(t) => {
-                self.f_vf = Vector3::new(
-                    f64::from(t.wrench[0]),
-                    f64::from(t.wrench[1]),
-                    f64::from(t.wrench[2]),
-                )
-                .norm();
-                self.max_vf = self.max_vf.max(self.f_vf);
-            }
-            Message::Status(s) if s.node == NodeRole::Controller => {
-                self.fw_errors = Some(s.errors);
-                self.heartbeat_lost |= s.heartbeat_lost;
-            }
-            _ => {}
+        if let Message::Telemetry(t) = m {
+            self.f_vf = Vector3::new(
+                f64::from(t.wrench[0]),
+                f64::from(t.wrench[1]),
+                f64::from(t.wrench[2]),
+            )
+            .norm();
+            self.max_vf = self.max_vf.max(self.f_vf);
         }
     }
 }
@@ -275,6 +285,64 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Firmw
     Ok(Some(FirmwareProcess::spawn(path, &args, &output)?))
 }
 
+/// Uploads every table of `uploads` as `version`, in order, each acknowledged before the next.
+fn upload_all(
+    link: &mut Link,
+    uploads: &[(TableKind, Vec<u8>)],
+    version: u16,
+    stop: &std::sync::atomic::AtomicBool,
+) -> anyhow::Result<()> {
+    let policy = UploadPolicy::default();
+    for (kind, bytes) in uploads {
+        upload(link.peer(), *kind, version, bytes, &policy, stop)?;
+    }
+    Ok(())
+}
+
+/// Which torque commands the arms take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Accept {
+    /// Only those of this tick (lockstep, low 16 bits).
+    Tick(u16),
+    /// Any (real time: the newest wins).
+    Any,
+}
+
+/// Everything a received message feeds: the arms (torque commands), the feedback and the
+/// watch (telemetry, status), the scenario (all).
+struct Inbox<'a, S> {
+    arms: &'a mut [ArmNode],
+    fb: &'a mut Feedback,
+    watch: &'a mut FirmwareWatch,
+    scenario: &'a mut S,
+    /// Torque commands passed over: not for the tick being waited for.
+    other_tick: u64,
+}
+
+impl<S: Scenario> Inbox<'_, S> {
+    fn take(&mut self, m: &Message, accept: Accept) {
+        if let Message::TorqueCommand(c) = m {
+            if matches!(accept, Accept::Tick(t) if t != c.tick) {
+                self.other_tick += 1;
+            } else {
+                for a in self.arms.iter_mut() {
+                    a.receive(m);
+                }
+            }
+        }
+        self.fb.take(m);
+        self.watch.take(m);
+        self.scenario.on_message(m);
+    }
+}
+
+/// How long the bus must stay quiet before a re-upload: the status and telemetry of the last
+/// tick are taken in first, so the unconfigured-fixture check sees them (the upload would pass
+/// over them).
+const SETTLE_QUIET: Duration = Duration::from_millis(20);
+/// The longest wait for that quiet.
+const SETTLE_MAX: Duration = Duration::from_millis(200);
+
 /// Runs one trial of `scenario` with `arms` (joint states go out in this order; the last
 /// arm's command marks a firmware cycle in real time) after uploading `uploads`.
 ///
@@ -298,10 +366,9 @@ pub(crate) fn run_trial<S: Scenario>(
         );
     }
     link.drain()?;
-    let policy = UploadPolicy::default();
-    for (kind, bytes) in uploads {
-        upload(link.peer(), *kind, id.version(), bytes, &policy, &stop)?;
-    }
+    upload_all(link, uploads, id.version(), &stop)?;
+    let mut watch = FirmwareWatch::default();
+    watch.uploaded();
 
     let period = 1.0 / opts.rate_hz;
     let max_ticks = (opts.max_time_s * opts.rate_hz).ceil() as u64;
@@ -322,16 +389,15 @@ pub(crate) fn run_trial<S: Scenario>(
     let mut late = 0u64;
     let mut ticks = 0u64;
     let mut last_cmd_tick = 0u32;
+    let mut resends = 0u64;
     let mut heartbeats = 0u64;
     let mut hb_clock = HeartbeatClock::new(opts.mode, opts.rate_hz);
-    let take = |m: &Message, arms: &mut [ArmNode], fb: &mut Feedback, sc: &mut S| {
-        if matches!(m, Message::TorqueCommand(_)) {
-            for a in arms.iter_mut() {
-                a.receive(m);
-            }
-        }
-        fb.take(m);
-        sc.on_message(m);
+    let mut inbox = Inbox {
+        arms,
+        fb: &mut fb,
+        watch: &mut watch,
+        scenario,
+        other_tick: 0,
     };
 
     for k in 1..=max_ticks {
@@ -343,6 +409,30 @@ pub(crate) fn run_trial<S: Scenario>(
             aborted = Some(format!("firmware exited during the trial: {s}"));
             break;
         }
+        let accept = match opts.mode {
+            Mode::Lockstep => Accept::Tick(tick16(k as u32)),
+            Mode::Realtime => Accept::Any,
+        };
+        if inbox.watch.restart_pending() {
+            if opts.mode == Mode::Lockstep {
+                let until = Instant::now() + SETTLE_MAX;
+                while Instant::now() < until
+                    && let Some(m) = link.recv(SETTLE_QUIET)?
+                {
+                    inbox.take(&m, accept);
+                }
+            }
+            match upload_all(link, uploads, id.version(), &stop) {
+                Ok(()) => inbox.watch.reuploaded(),
+                Err(e) => {
+                    aborted = Some(format!(
+                        "the uploads after firmware restart {} failed: {e:#}",
+                        inbox.watch.restarts
+                    ));
+                    break;
+                }
+            }
+        }
         let t = k as f64 * period;
         let tick = Tick {
             k,
@@ -352,29 +442,46 @@ pub(crate) fn run_trial<S: Scenario>(
         };
         link.set_clock(tick.t_us);
         ticks = k;
-        scenario.before_sync(&tick, arms, link)?;
+        inbox.scenario.before_sync(&tick, inbox.arms, link)?;
 
         match opts.mode {
             Mode::Lockstep => {
-                link.send(&Message::Sync(Sync {
-                    tick: k as u32,
-                    time_us: tick.t_us,
-                }))?;
-                for a in arms.iter() {
-                    link.send(&a.joint_state(k as u32))?;
-                }
+                let send_tick = |link: &mut Link, arms: &[ArmNode]| -> anyhow::Result<()> {
+                    link.send(&Message::Sync(Sync {
+                        tick: k as u32,
+                        time_us: tick.t_us,
+                    }))?;
+                    for a in arms {
+                        link.send(&a.joint_state(k as u32))?;
+                    }
+                    Ok(())
+                };
+                send_tick(link, inbox.arms)?;
                 if hb_clock.due(k) {
-                    heartbeats += send_heartbeats(link, k, arms, scenario)?;
+                    heartbeats += send_heartbeats(link, k, inbox.arms, inbox.scenario)?;
                 }
                 let all_fresh = |arms: &[ArmNode]| arms.iter().all(ArmNode::has_fresh_command);
-                let deadline = Instant::now() + opts.peer_timeout;
-                while !all_fresh(arms) {
-                    let left = deadline.saturating_duration_since(Instant::now());
-                    if left.is_zero() || stop.load(Ordering::Relaxed) {
+                let begun = Instant::now();
+                let deadline = begun + opts.peer_timeout;
+                let mut resend_at = begun + opts.resend_after;
+                let mut sent = 1u32;
+                while !all_fresh(inbox.arms) {
+                    let now = Instant::now();
+                    if now >= deadline || stop.load(Ordering::Relaxed) {
                         break;
                     }
-                    if let Some(m) = link.recv(left.min(Duration::from_millis(100)))? {
-                        take(&m, arms, &mut fb, scenario);
+                    if now >= resend_at {
+                        send_tick(link, inbox.arms)?;
+                        resends += 1;
+                        sent += 1;
+                        resend_at = now + opts.resend_after;
+                    }
+                    let wait = resend_at
+                        .min(deadline)
+                        .saturating_duration_since(now)
+                        .min(Duration::from_millis(100));
+                    if let Some(m) = link.recv(wait)? {
+                        inbox.take(&m, accept);
                     } else if let Some(s) = fw.as_mut().and_then(FirmwareProcess::exited) {
                         aborted = Some(format!("firmware exited: {s}"));
                         break;
@@ -383,12 +490,12 @@ pub(crate) fn run_trial<S: Scenario>(
                 if aborted.is_some() {
                     break;
                 }
-                if !all_fresh(arms) {
+                if !all_fresh(inbox.arms) {
                     if stop.load(Ordering::Relaxed) {
                         continue;
                     }
                     aborted = Some(format!(
-                        "the firmware stopped answering (no torque commands for tick {k} within {:?})",
+                        "the firmware stopped answering (no torque commands for tick {k} within {:?}, tick sent {sent} times)",
                         opts.peer_timeout
                     ));
                     break;
@@ -407,7 +514,7 @@ pub(crate) fn run_trial<S: Scenario>(
                 while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
                     if let Some(m) = link.recv(Duration::from_millis(50))? {
                         got = seen(&m, &mut last_cmd_tick);
-                        take(&m, arms, &mut fb, scenario);
+                        inbox.take(&m, accept);
                         if got {
                             break;
                         }
@@ -420,7 +527,7 @@ pub(crate) fn run_trial<S: Scenario>(
                     if seen(&m, &mut last_cmd_tick) {
                         late += 1;
                     }
-                    take(&m, arms, &mut fb, scenario);
+                    inbox.take(&m, accept);
                 }
                 if !got {
                     if stop.load(Ordering::Relaxed) {
@@ -435,20 +542,20 @@ pub(crate) fn run_trial<S: Scenario>(
             }
         }
         let cycle_start = Instant::now();
-        let flow = scenario.step(&tick, arms, &fb)?;
+        let flow = inbox.scenario.step(&tick, inbox.arms, inbox.fb)?;
         if k % 100 == 0 {
             bar.set_position(k);
-            bar.set_message(scenario.progress(arms));
+            bar.set_message(inbox.scenario.progress(inbox.arms));
         }
         if opts.mode == Mode::Realtime {
             if cycle_start.elapsed().as_secs_f64() > period {
                 late += 1;
             }
-            for a in arms.iter() {
+            for a in inbox.arms.iter() {
                 link.send(&a.joint_state(last_cmd_tick))?;
             }
             if hb_clock.due(k) {
-                heartbeats += send_heartbeats(link, k, arms, scenario)?;
+                heartbeats += send_heartbeats(link, k, inbox.arms, inbox.scenario)?;
             }
         }
         if flow == Flow::Done {
@@ -456,6 +563,7 @@ pub(crate) fn run_trial<S: Scenario>(
         }
     }
     bar.finish_and_clear();
+    let other_tick = inbox.other_tick;
 
     let firmware_exit = match fw.as_mut() {
         Some(f) => f
@@ -471,6 +579,7 @@ pub(crate) fn run_trial<S: Scenario>(
     };
     link.flush_log();
     let c = link.counters().since(&c0);
+    let fw_errors = watch.firmware_errors();
     Ok(Ran {
         link: LinkFigures {
             sim_time_s: ticks as f64 * period,
@@ -478,12 +587,21 @@ pub(crate) fn run_trial<S: Scenario>(
             deadline_misses: timing.as_ref().map_or(0, |t| t.deadline_misses) + late,
             frames_tx: c.tx,
             frames_rx: c.rx,
-            frame_errors: u64::from(c.errors) + u64::from(fb.fw_errors.unwrap_or(0)),
-            firmware_frame_errors: fb.fw_errors,
+            frame_errors: u64::from(c.errors) + fw_errors.unwrap_or(0),
+            firmware_frame_errors: fw_errors,
             bus_dropped: c.dropped,
             tick_compute_us: timing.as_ref().map(|t| t.compute_us.into()),
+            restarts: watch.restarts,
+            reuploads: watch.reuploads,
+            tick_resends: resends,
+            commands_other_tick: other_tick,
+            firmware_statuses: watch.statuses,
+            status_telemetry_pairs: watch.pairs,
+            unconfigured_ticks: watch.unconfigured_ticks,
+            unconfigured_fixture_ticks: watch.unconfigured_fixture_ticks,
+            first_unconfigured_fixture_tick: watch.first_unconfigured_fixture_tick,
             heartbeats_sent: heartbeats,
-            heartbeat_lost: fb.heartbeat_lost,
+            heartbeat_lost: watch.heartbeat_lost,
             heartbeats_lost: timing.as_ref().map(|t| t.node.counters.heartbeats_lost),
             firmware_node: timing.as_ref().map(|t| t.node),
             firmware_exit,

@@ -14,7 +14,8 @@
 //! | [`options`] | what a run is told: firmware, bus, condition, limits |
 //! | [`frames`] | the firmware's end-effector frames and the pose conversions into them |
 //! | `link` | the simulator's one bus endpoint (the harness peer, log in simulated time) |
-//! | `engine` | the lockstep trial engine behind the `Scenario` trait: firmware process, uploads, tick loop, timing |
+//! | `engine` | the lockstep trial engine behind the `Scenario` trait: firmware process, uploads, tick loop, heartbeats, restarts, timing |
+//! | `watch` | what the firmware's status and telemetry say: restarts, missed heartbeats, fixtures while unconfigured |
 //! | `cubesat` | seed 000's CubeSat insertion as a scenario |
 //! | [`runner`] | `host-sim run` of the CubeSat scenario: sources, trials, report, plots |
 //! | [`comanip_operator`] | seed 001's co-manipulating operator: hand impedance on the TCP, via-point paths, errors, yielding |
@@ -39,3 +40,4 @@ pub mod plots;
 pub mod report;
 pub mod runner;
 pub mod sources;
+mod watch;

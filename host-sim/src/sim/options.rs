@@ -94,8 +94,12 @@ pub(crate) struct RunOptions {
     pub camera_hz: f64,
     /// Gating length scale `l_x = l_y = l_z` of eq. (8) sent in the configuration (m).
     pub gate_length: f64,
-    /// How long to wait for a firmware answer before declaring it dead.
+    /// How long to wait for a firmware answer before declaring it dead (in lockstep: for the
+    /// commands of one tick, resends included).
     pub peer_timeout: Duration,
+    /// Lockstep: send a tick's `Sync` and joint states again when the firmware has not
+    /// answered them for this long (a restarted firmware joined after they went out).
+    pub resend_after: Duration,
     /// How long to wait for the firmware to appear on the bus.
     pub join_timeout: Duration,
     /// `--idle-timeout` passed to the firmware (s). Generous: in lockstep the firmware waits
@@ -132,6 +136,7 @@ impl Default for RunOptions {
             camera_hz: 30.0,
             gate_length: cubesat::GATE_LENGTH,
             peer_timeout: Duration::from_secs(3),
+            resend_after: Duration::from_millis(200),
             join_timeout: Duration::from_secs(15),
             firmware_idle_timeout_s: 30.0,
             stop: Arc::new(AtomicBool::new(false)),

@@ -42,12 +42,35 @@ pub struct LinkFigures {
     pub frames_rx: u64,
     /// Malformed frames: the simulator's decoder plus the firmware's last reported count.
     pub frame_errors: u64,
-    /// The firmware's own wire error count (last `Status`).
-    pub firmware_frame_errors: Option<u32>,
+    /// The firmware's own wire error count (its `Status`; summed over its restarts).
+    pub firmware_frame_errors: Option<u64>,
     /// Frames the userspace bus had to drop (queue full).
     pub bus_dropped: u64,
     /// Tick compute time from the firmware's timing report (µs).
     pub tick_compute_us: Option<Percentiles>,
+    /// Firmware restarts seen in its `Status` (a new boot, `NOT_CONFIGURED` or
+    /// `config_version` 0 after the uploads were acknowledged).
+    pub restarts: u32,
+    /// Restarts answered by uploading the trial's tables again (acknowledged); fewer than
+    /// `restarts` only when the trial ended before the uploads could go.
+    pub reuploads: u32,
+    /// Lockstep ticks whose `Sync` and joint states were sent again because the firmware had
+    /// not answered within `resend_after` (a restarted firmware missed them).
+    pub tick_resends: u64,
+    /// Torque commands passed over in lockstep because they answered another tick.
+    pub commands_other_tick: u64,
+    /// Controller `Status` messages received.
+    pub firmware_statuses: u64,
+    /// Ticks whose `Status` and `Telemetry` both arrived (paired by their `tick`).
+    pub status_telemetry_pairs: u64,
+    /// Of those, ticks whose `Status` said `NOT_CONFIGURED`.
+    pub unconfigured_ticks: u64,
+    /// Of those, ticks whose `Telemetry` showed a fixture wrench or an active fixture: the
+    /// node ran a fixture while unconfigured. Must be 0.
+    pub unconfigured_fixture_ticks: u64,
+    /// The first such tick.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub first_unconfigured_fixture_tick: Option<u32>,
     /// Heartbeats (`Status`) the simulated nodes sent.
     pub heartbeats_sent: u64,
     /// Union of the `heartbeat_lost` bits of every controller `Status` (bit n: node n,
@@ -259,10 +282,42 @@ impl RunReport {
                 p.p50, p.p99, p.max
             );
         }
+        s += "\n";
+        s += &LinkFigures::health_line(self.per_trial.iter().map(|t| &t.link));
         if let Some(a) = &self.aborted {
             s += &format!("\naborted: {a}");
         }
         s
+    }
+}
+
+impl LinkFigures {
+    /// One summary line over `trials`: firmware restarts and re-uploads, the heartbeats the
+    /// firmware missed, the unconfigured ticks and those with a fixture on.
+    pub(crate) fn health_line<'a>(trials: impl IntoIterator<Item = &'a LinkFigures>) -> String {
+        let (mut restarts, mut reuploads, mut resends, mut lost_bits) = (0u32, 0u32, 0u64, 0u8);
+        let (mut lost, mut lost_known) = (0u32, false);
+        let (mut unconfigured, mut bad) = (0u64, 0u64);
+        for t in trials {
+            restarts += t.restarts;
+            reuploads += t.reuploads;
+            resends += t.tick_resends;
+            lost_bits |= t.heartbeat_lost;
+            if let Some(n) = t.heartbeats_lost {
+                lost += n;
+                lost_known = true;
+            }
+            unconfigured += t.unconfigured_ticks;
+            bad += t.unconfigured_fixture_ticks;
+        }
+        format!(
+            "firmware restarts {restarts} (re-uploaded {reuploads}) | tick resends {resends} | heartbeat_lost 0x{lost_bits:02x} | heartbeats lost {} | unconfigured ticks {unconfigured}, with fixtures on {bad}",
+            if lost_known {
+                lost.to_string()
+            } else {
+                "-".into()
+            }
+        )
     }
 }
 

@@ -209,6 +209,8 @@ impl PickPlaceReport {
                 .map(|t| t.max_guide_force_n)
                 .fold(0.0, f64::max)
         );
+        s += "\n";
+        s += &LinkFigures::health_line(self.per_trial.iter().map(|t| &t.link));
         if let Some(a) = &self.aborted {
             s += &format!("\naborted: {a}");
         }
