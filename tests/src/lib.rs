@@ -4,7 +4,8 @@
 //! The harness's peer plays the simulator's part with scripted inputs only — a test
 //! instrument, not a simulator (that is `host-sim`).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 use std::sync::atomic::{AtomicU32, Ordering};
 
 use shared_host::any::BusSpec;
@@ -19,6 +20,45 @@ pub fn firmware_binary() -> PathBuf {
         Ok(p) => p,
         Err(e) => panic!("vf-firmware: {e}"),
     }
+}
+
+/// A binary of this workspace built with the `vmtest` profile (optimised, no LTO), for the
+/// tests that run `host-sim` for seconds of simulated time: its unoptimised dev build takes
+/// about 21 ms per lockstep tick (a 3 s `--fixtures none` trial ran 64 s here), the vmtest
+/// build well under a millisecond. Under cargo (`CARGO` set) the package is built first —
+/// a no-op when fresh, and `.ci/run` builds the same profile for the vcan VM anyway; outside
+/// cargo the binary already in `target/vmtest/` is used.
+///
+/// # Panics
+/// When it cannot be built or found: the test cannot run without it.
+pub fn optimised_binary(package: &str, bin: &str) -> PathBuf {
+    // target/<profile>/deps/<test> → target/
+    let exe = std::env::current_exe().expect("the test's own path");
+    let target = exe
+        .ancestors()
+        .find(|d| d.file_name().is_some_and(|n| n == "deps"))
+        .and_then(Path::parent)
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("target"));
+    if let Ok(cargo) = std::env::var("CARGO") {
+        let st = Command::new(cargo)
+            .current_dir(Path::new(env!("CARGO_MANIFEST_DIR")).join(".."))
+            .args(["build", "-q", "-p", package, "--profile", "vmtest"])
+            .status()
+            .expect("running cargo build");
+        assert!(
+            st.success(),
+            "cargo build -p {package} --profile vmtest failed ({st})"
+        );
+    }
+    let path = target.join("vmtest").join(bin);
+    assert!(
+        path.exists(),
+        "{} not found: build it with `cargo build -p {package} --profile vmtest`",
+        path.display()
+    );
+    path
 }
 
 /// A bus for this test: `VF_TEST_CAN=<iface>` selects SocketCAN (used inside the vcan VM),
