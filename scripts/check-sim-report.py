@@ -6,8 +6,9 @@ Usage: scripts/check-sim-report.py OUT/report.json [--bus socketcan:vcan0]
 
 Fails (exit 1) when the trial was aborted, the firmware did not answer every tick with its
 torque commands, a frame error occurred without fault injection, the firmware was left
-running, or an insertion claims success outside seed 000's tolerance (0.7 mm, 4 deg yaw,
-2 deg tilt) or into the damaged connector E.
+running, restarted, missed a heartbeat of the simulated nodes or ran a fixture while it said
+it was unconfigured, or an insertion claims success outside seed 000's tolerance (0.7 mm,
+4 deg yaw, 2 deg tilt) or into the damaged connector E.
 
 --fixtures NAME also requires that condition, with each of its fixtures enabled in the
 uploaded configuration and fed by a source (camera experts for vision, a trajectory table
@@ -73,6 +74,16 @@ def main() -> int:
                 f"inserted into {t.get('inserted_connector')}, not the target "
                 f"{t['target_connector']}",
             )
+    # Nothing restarts the firmware in this run; the node must never run a fixture while it
+    # says it is unconfigured, and it must have heard every simulated node's heartbeat.
+    check(t.get("restarts") == 0, f"firmware restarts: {t.get('restarts')}")
+    check(
+        t.get("unconfigured_fixture_ticks") == 0,
+        f"ticks with a fixture on while NOT_CONFIGURED: {t.get('unconfigured_fixture_ticks')}",
+    )
+    check(t.get("heartbeat_lost") == 0, f"heartbeat_lost bits: {t.get('heartbeat_lost')}")
+    check(t.get("heartbeats_lost") == 0, f"heartbeats lost: {t.get('heartbeats_lost')}")
+    check(t.get("heartbeats_sent", 0) > 0, "the simulated nodes sent no heartbeat")
     exit_ = t.get("firmware_exit") or ""
     check("SIGTERM" in exit_ or "exited" in exit_, f"firmware exit: {exit_!r}")
     if t.get("inserted"):
@@ -89,7 +100,8 @@ def main() -> int:
         f"rx {t['frames_rx']} tx {t['frames_tx']}, "
         f"frame errors {t['frame_errors']}, inserted {t.get('inserted')} "
         f"({t.get('inserted_connector')}), success {t.get('success')}, "
-        f"tick compute p99 {t['tick_compute_us'].get('p99')} us"
+        f"tick compute p99 {t['tick_compute_us'].get('p99')} us, "
+        f"restarts {t.get('restarts')}, heartbeat_lost {t.get('heartbeat_lost')}"
     )
     for e in errors:
         print("FAIL:", e)
