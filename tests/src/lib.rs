@@ -23,9 +23,9 @@ pub fn firmware_binary() -> PathBuf {
 }
 
 /// A binary of this workspace built with the `vmtest` profile (optimised, no LTO), for the
-/// tests that run `host-sim` for seconds of simulated time: its unoptimised dev build takes
-/// about 21 ms per lockstep tick (a 3 s `--fixtures none` trial ran 64 s here), the vmtest
-/// build well under a millisecond. Under cargo (`CARGO` set) the package is built first —
+/// tests that run `host-sim` for seconds of simulated time: a 3 s `--fixtures none` lockstep
+/// trial took 64 s with the unoptimised dev build (21 ms per tick) and 0.65 s with the vmtest
+/// build, measured on this project's 2-core machine. Under cargo (`CARGO` set) the package is built first —
 /// a no-op when fresh, and `.ci/run` builds the same profile for the vcan VM anyway; outside
 /// cargo the binary already in `target/vmtest/` is used.
 ///

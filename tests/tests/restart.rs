@@ -14,7 +14,8 @@
 //! interval (the new node catches the next tick), sometimes longer (the simulator must resend
 //! the tick it is waiting for).
 //!
-//! Binaries: the vmtest profile ([`tests::optimised_binary`]); the test takes about 30 s.
+//! Binaries: the vmtest profile ([`tests::optimised_binary`]); the test takes about 20 s once
+//! they are built.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
