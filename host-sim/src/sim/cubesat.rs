@@ -18,6 +18,7 @@ use rand_chacha::ChaCha8Rng;
 use shared::Pose;
 use shared::config::Config;
 use shared::kinematics::ArmModel;
+use shared::wire::NodeRole;
 use shared::wire::cov::{pack6, unpack6};
 use shared::wire::messages::{Message, TableKind, VisionExpert, VisionFrameEnd};
 use shared::wire::table::{self, TrajectorySample};
@@ -25,7 +26,7 @@ use shared_host::harness::encode_config;
 
 use super::arm_node::{ArmNode, remote_tool};
 use super::contact::{Backplane, ContactState, InsertionOutcome};
-use super::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial};
+use super::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial, stall_bound};
 use super::frames::{FirmwareFrames, compose, inverse, to_f32};
 use super::ik::{self, IkOptions};
 use super::link::Link;
@@ -229,6 +230,16 @@ impl Scenario for World<'_> {
         Ok(Flow::Continue)
     }
 
+    /// The perception PC, while a camera pipeline runs (the camera and its detector are a
+    /// node of their own on the bus, seed 000 Fig. 2).
+    fn simulated_nodes(&self) -> Vec<NodeRole> {
+        if self.vision.is_some() {
+            vec![NodeRole::Perception]
+        } else {
+            Vec::new()
+        }
+    }
+
     fn progress(&self, arms: &[ArmNode]) -> String {
         format!(
             "{:?} z={:.1} mm",
@@ -291,6 +302,7 @@ pub(crate) fn trial(
         remote_tool: to_f32(fwf.remote_tool.to_array()),
         input_tool: to_f32(fwf.input_tool.to_array()),
         period: period as f32,
+        stall_bound: stall_bound(opts.rate_hz),
         l_xyz: opts.gate_length as f32,
         ..Config::default()
     };

@@ -7,14 +7,42 @@
 //!
 //! ## One tick `k`
 //! 1. A Ctrl-C or a firmware that exited ends the trial (`aborted`); the bus log's clock
-//!    moves to `k · period`.
+//!    moves to `k · period`. If the firmware restarted (below), the trial's uploads go
+//!    again first.
 //! 2. [`Scenario::before_sync`] (e.g. the camera frame: `VisionExpert × n`, `VisionFrameEnd`).
-//! 3. Lockstep: `Sync{k}` and every arm's `JointState{k}`, then wait until every arm has its
-//!    `TorqueCommand`. Real time: wait for the last arm's command (the firmware's cycle
-//!    marker), take in what is already queued (the newest command wins; skipped cycles count
-//!    as late), and answer with the joint states after the physics.
+//! 3. Lockstep: `Sync{k}` and every arm's `JointState{k}`, the heartbeats when due, then wait
+//!    until every arm has its `TorqueCommand` of tick `k`. Real time: wait for the last arm's
+//!    command (the firmware's cycle marker), take in what is already queued (the newest
+//!    command wins; skipped cycles count as late), and answer with the joint states after the
+//!    physics.
 //! 4. [`Scenario::step`]: the drives apply the commands while the physics integrates one
 //!    period.
+//!
+//! ## A firmware that goes away and comes back
+//! The node is safe until configured, so a restarted firmware holds its safe state until the
+//! uploads arrive again. [`FirmwareWatch`] sees the restart in the controller's `Status` (a
+//! new `boot`, `NOT_CONFIGURED`, or `config_version` 0 after the uploads were acknowledged);
+//! the engine counts it and, before the next tick, re-runs the trial's uploads — the same
+//! list and versions: a restarted node has installed nothing, so it accepts any version, and
+//! a node that did not restart acknowledges the same version and bytes again without a swap.
+//!
+//! In lockstep a firmware that does not answer a tick within [`RunOptions::resend_after`] may
+//! be a new process that joined after the tick's frames went out (a bus delivers to the nodes
+//! present at the send): the engine sends that tick's `Sync` and joint states again, every
+//! `resend_after`, until the commands come or [`RunOptions::peer_timeout`] has passed since
+//! the tick began. The world does not advance meanwhile: no physics, no simulated time. A
+//! firmware that is only slow gets the tick twice; its second `Sync` makes it run one extra
+//! tick at the next `Sync`, whose commands carry the next tick's number. Commands are taken
+//! only for the tick they answer, so that costs one tick of one-tick-old commands, not a
+//! permanent offset (`commands_other_tick` counts the ones passed over).
+//!
+//! ## Heartbeats
+//! The simulator plays several CAN nodes (both arms' drives, the host, and the perception PC
+//! when the scenario has a camera) and each announces itself with a `Status` at 10 Hz, as the
+//! controller's heartbeat consumer expects: every `rate/10` ticks in lockstep (simulated time
+//! is the firmware's clock there), every 100 ms of wall time in real time. They go through
+//! the one [`Link`], after the tick's `Sync` and joint states: a firmware that has just
+//! started hears a `Sync` first, so its clock is set before it stamps a heartbeat.
 
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
@@ -23,13 +51,14 @@ use anyhow::bail;
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use shared::wire::NodeRole;
-use shared::wire::messages::{Message, Sync, TableKind, unwrap_tick16};
+use shared::wire::messages::{Message, NodeState, Status, Sync, TableKind, tick16, unwrap_tick16};
 use shared_host::harness::{FirmwareArgs, FirmwareProcess, Output, UploadPolicy, upload};
 
 use super::arm_node::ArmNode;
-use super::link::Link;
+use super::link::{Link, RoleFrames};
 use super::options::{FirmwareLaunch, Mode, RunOptions};
 use super::report::LinkFigures;
+use super::watch::FirmwareWatch;
 
 /// The time of one tick.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -44,33 +73,25 @@ pub(crate) struct Tick {
     pub(crate) period: f64,
 }
 
-/// What the firmware's telemetry and status said so far in a trial.
+/// What the firmware's telemetry said so far in a trial (its status: [`FirmwareWatch`]).
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 pub(crate) struct Feedback {
     /// `|f_VF|` of the latest telemetry (N).
     pub(crate) f_vf: f64,
     /// Largest `|f_VF|` so far (N).
     pub(crate) max_vf: f64,
-    /// The firmware's wire error count (latest controller `Status`).
-    pub(crate) fw_errors: Option<u32>,
 }
 
 impl Feedback {
     fn take(&mut self, m: &Message) {
-        match m {
-            Message::Telemetry(t) => {
-                self.f_vf = Vector3::new(
-                    f64::from(t.wrench[0]),
-                    f64::from(t.wrench[1]),
-                    f64::from(t.wrench[2]),
-                )
-                .norm();
-                self.max_vf = self.max_vf.max(self.f_vf);
-            }
-            Message::Status(s) if s.node == NodeRole::Controller => {
-                self.fw_errors = Some(s.errors);
-            }
-            _ => {}
+        if let Message::Telemetry(t) = m {
+            self.f_vf = Vector3::new(
+                f64::from(t.wrench[0]),
+                f64::from(t.wrench[1]),
+                f64::from(t.wrench[2]),
+            )
+            .norm();
+            self.max_vf = self.max_vf.max(self.f_vf);
         }
     }
 }
@@ -113,6 +134,104 @@ pub(crate) trait Scenario {
     fn progress(&self, _arms: &[ArmNode]) -> String {
         String::new()
     }
+
+    /// The simulated nodes this scenario plays besides the arms' drives and the host, whose
+    /// heartbeats the engine sends too (the perception PC while a camera pipeline runs).
+    fn simulated_nodes(&self) -> Vec<NodeRole> {
+        Vec::new()
+    }
+}
+
+/// The control period of `rate_hz` and a stall bound consistent with it: a tick more than
+/// three periods (at least 5 ms: scheduling jitter of a loaded host) after the previous one
+/// is a stall, capped at the envelope's 20 ms ceiling. It must exceed the period, which holds
+/// for every rate the CLI accepts (≥ 100 Hz, period ≤ 10 ms).
+pub(crate) fn stall_bound(rate_hz: f64) -> f32 {
+    let period = 1.0 / rate_hz;
+    (3.0 * period).clamp(5e-3, 20e-3) as f32
+}
+
+/// The `Status` heartbeat of the simulated node `role` (not the drives: [`ArmNode::heartbeat`]).
+/// Running (`Ok`), its frames (`frames`, kept by the link), `errors` of its decoder (the
+/// host's is the link's), nothing uploaded to it, the run's `boot`; it consumes no heartbeats.
+fn node_status(role: NodeRole, tick: u32, boot: u32, frames: RoleFrames, errors: u32) -> Message {
+    Message::Status(Status {
+        node: role,
+        tick,
+        state: NodeState::Ok,
+        flags: 0,
+        frames_rx: frames.rx as u32,
+        frames_tx: frames.tx as u32,
+        errors,
+        config_version: 0,
+        boot,
+        safe_reasons: 0,
+        heartbeat_lost: 0,
+    })
+}
+
+/// When the simulated nodes' heartbeats are due: every `rate/10` ticks in lockstep, every
+/// 100 ms of wall time in real time.
+struct HeartbeatClock {
+    every_ticks: u64,
+    next: Option<Instant>,
+}
+
+/// The heartbeat period of the simulated nodes (10 Hz, as the firmware's consumer expects).
+const HEARTBEAT_PERIOD: Duration = Duration::from_millis(100);
+
+impl HeartbeatClock {
+    fn new(mode: Mode, rate_hz: f64) -> Self {
+        Self {
+            every_ticks: (rate_hz * HEARTBEAT_PERIOD.as_secs_f64()).round().max(1.0) as u64,
+            next: (mode == Mode::Realtime).then(Instant::now),
+        }
+    }
+
+    fn due(&mut self, k: u64) -> bool {
+        match self.next.as_mut() {
+            None => (k - 1).is_multiple_of(self.every_ticks),
+            Some(next) => {
+                let now = Instant::now();
+                if now < *next {
+                    return false;
+                }
+                *next = (*next + HEARTBEAT_PERIOD).max(now);
+                true
+            }
+        }
+    }
+}
+
+/// Sends the heartbeats of every simulated node: the arms' drives, the scenario's other
+/// nodes, the host. Returns how many.
+fn send_heartbeats<S: Scenario>(
+    link: &mut Link,
+    k: u64,
+    arms: &[ArmNode],
+    scenario: &S,
+) -> anyhow::Result<u64> {
+    let (tick, boot) = (k as u32, link.boot());
+    let mut n = 0;
+    for a in arms {
+        let hb = a.heartbeat(tick, boot, link.role_frames(NodeRole::drives_of(a.arm())));
+        link.send(&hb)?;
+        n += 1;
+    }
+    for role in scenario.simulated_nodes() {
+        link.send(&node_status(role, tick, boot, link.role_frames(role), 0))?;
+        n += 1;
+    }
+    let errors = link.counters().errors;
+    let host = node_status(
+        NodeRole::Host,
+        tick,
+        boot,
+        link.role_frames(NodeRole::Host),
+        errors,
+    );
+    link.send(&host)?;
+    Ok(n + 1)
 }
 
 /// Which trial of a run.
@@ -166,6 +285,64 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Firmw
     Ok(Some(FirmwareProcess::spawn(path, &args, &output)?))
 }
 
+/// Uploads every table of `uploads` as `version`, in order, each acknowledged before the next.
+fn upload_all(
+    link: &mut Link,
+    uploads: &[(TableKind, Vec<u8>)],
+    version: u16,
+    stop: &std::sync::atomic::AtomicBool,
+) -> anyhow::Result<()> {
+    let policy = UploadPolicy::default();
+    for (kind, bytes) in uploads {
+        upload(link.peer(), *kind, version, bytes, &policy, stop)?;
+    }
+    Ok(())
+}
+
+/// Which torque commands the arms take.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Accept {
+    /// Only those of this tick (lockstep, low 16 bits).
+    Tick(u16),
+    /// Any (real time: the newest wins).
+    Any,
+}
+
+/// Everything a received message feeds: the arms (torque commands), the feedback and the
+/// watch (telemetry, status), the scenario (all).
+struct Inbox<'a, S> {
+    arms: &'a mut [ArmNode],
+    fb: &'a mut Feedback,
+    watch: &'a mut FirmwareWatch,
+    scenario: &'a mut S,
+    /// Torque commands passed over: not for the tick being waited for.
+    other_tick: u64,
+}
+
+impl<S: Scenario> Inbox<'_, S> {
+    fn take(&mut self, m: &Message, accept: Accept) {
+        if let Message::TorqueCommand(c) = m {
+            if matches!(accept, Accept::Tick(t) if t != c.tick) {
+                self.other_tick += 1;
+            } else {
+                for a in self.arms.iter_mut() {
+                    a.receive(m);
+                }
+            }
+        }
+        self.fb.take(m);
+        self.watch.take(m);
+        self.scenario.on_message(m);
+    }
+}
+
+/// How long the bus must stay quiet before a re-upload: the status and telemetry of the last
+/// tick are taken in first, so the unconfigured-fixture check sees them (the upload would pass
+/// over them).
+const SETTLE_QUIET: Duration = Duration::from_millis(20);
+/// The longest wait for that quiet.
+const SETTLE_MAX: Duration = Duration::from_millis(200);
+
 /// Runs one trial of `scenario` with `arms` (joint states go out in this order; the last
 /// arm's command marks a firmware cycle in real time) after uploading `uploads`.
 ///
@@ -189,10 +366,9 @@ pub(crate) fn run_trial<S: Scenario>(
         );
     }
     link.drain()?;
-    let policy = UploadPolicy::default();
-    for (kind, bytes) in uploads {
-        upload(link.peer(), *kind, id.version(), bytes, &policy, &stop)?;
-    }
+    upload_all(link, uploads, id.version(), &stop)?;
+    let mut watch = FirmwareWatch::default();
+    watch.uploaded();
 
     let period = 1.0 / opts.rate_hz;
     let max_ticks = (opts.max_time_s * opts.rate_hz).ceil() as u64;
@@ -213,14 +389,15 @@ pub(crate) fn run_trial<S: Scenario>(
     let mut late = 0u64;
     let mut ticks = 0u64;
     let mut last_cmd_tick = 0u32;
-    let take = |m: &Message, arms: &mut [ArmNode], fb: &mut Feedback, sc: &mut S| {
-        if matches!(m, Message::TorqueCommand(_)) {
-            for a in arms.iter_mut() {
-                a.receive(m);
-            }
-        }
-        fb.take(m);
-        sc.on_message(m);
+    let mut resends = 0u64;
+    let mut heartbeats = 0u64;
+    let mut hb_clock = HeartbeatClock::new(opts.mode, opts.rate_hz);
+    let mut inbox = Inbox {
+        arms,
+        fb: &mut fb,
+        watch: &mut watch,
+        scenario,
+        other_tick: 0,
     };
 
     for k in 1..=max_ticks {
@@ -232,6 +409,30 @@ pub(crate) fn run_trial<S: Scenario>(
             aborted = Some(format!("firmware exited during the trial: {s}"));
             break;
         }
+        let accept = match opts.mode {
+            Mode::Lockstep => Accept::Tick(tick16(k as u32)),
+            Mode::Realtime => Accept::Any,
+        };
+        if inbox.watch.restart_pending() {
+            if opts.mode == Mode::Lockstep {
+                let until = Instant::now() + SETTLE_MAX;
+                while Instant::now() < until
+                    && let Some(m) = link.recv(SETTLE_QUIET)?
+                {
+                    inbox.take(&m, accept);
+                }
+            }
+            match upload_all(link, uploads, id.version(), &stop) {
+                Ok(()) => inbox.watch.reuploaded(),
+                Err(e) => {
+                    aborted = Some(format!(
+                        "the uploads after firmware restart {} failed: {e:#}",
+                        inbox.watch.restarts
+                    ));
+                    break;
+                }
+            }
+        }
         let t = k as f64 * period;
         let tick = Tick {
             k,
@@ -241,26 +442,46 @@ pub(crate) fn run_trial<S: Scenario>(
         };
         link.set_clock(tick.t_us);
         ticks = k;
-        scenario.before_sync(&tick, arms, link)?;
+        inbox.scenario.before_sync(&tick, inbox.arms, link)?;
 
         match opts.mode {
             Mode::Lockstep => {
-                link.send(&Message::Sync(Sync {
-                    tick: k as u32,
-                    time_us: tick.t_us,
-                }))?;
-                for a in arms.iter() {
-                    link.send(&a.joint_state(k as u32))?;
+                let send_tick = |link: &mut Link, arms: &[ArmNode]| -> anyhow::Result<()> {
+                    link.send(&Message::Sync(Sync {
+                        tick: k as u32,
+                        time_us: tick.t_us,
+                    }))?;
+                    for a in arms {
+                        link.send(&a.joint_state(k as u32))?;
+                    }
+                    Ok(())
+                };
+                send_tick(link, inbox.arms)?;
+                if hb_clock.due(k) {
+                    heartbeats += send_heartbeats(link, k, inbox.arms, inbox.scenario)?;
                 }
                 let all_fresh = |arms: &[ArmNode]| arms.iter().all(ArmNode::has_fresh_command);
-                let deadline = Instant::now() + opts.peer_timeout;
-                while !all_fresh(arms) {
-                    let left = deadline.saturating_duration_since(Instant::now());
-                    if left.is_zero() || stop.load(Ordering::Relaxed) {
+                let begun = Instant::now();
+                let deadline = begun + opts.peer_timeout;
+                let mut resend_at = begun + opts.resend_after;
+                let mut sent = 1u32;
+                while !all_fresh(inbox.arms) {
+                    let now = Instant::now();
+                    if now >= deadline || stop.load(Ordering::Relaxed) {
                         break;
                     }
-                    if let Some(m) = link.recv(left.min(Duration::from_millis(100)))? {
-                        take(&m, arms, &mut fb, scenario);
+                    if now >= resend_at {
+                        send_tick(link, inbox.arms)?;
+                        resends += 1;
+                        sent += 1;
+                        resend_at = now + opts.resend_after;
+                    }
+                    let wait = resend_at
+                        .min(deadline)
+                        .saturating_duration_since(now)
+                        .min(Duration::from_millis(100));
+                    if let Some(m) = link.recv(wait)? {
+                        inbox.take(&m, accept);
                     } else if let Some(s) = fw.as_mut().and_then(FirmwareProcess::exited) {
                         aborted = Some(format!("firmware exited: {s}"));
                         break;
@@ -269,12 +490,12 @@ pub(crate) fn run_trial<S: Scenario>(
                 if aborted.is_some() {
                     break;
                 }
-                if !all_fresh(arms) {
+                if !all_fresh(inbox.arms) {
                     if stop.load(Ordering::Relaxed) {
                         continue;
                     }
                     aborted = Some(format!(
-                        "the firmware stopped answering (no torque commands for tick {k} within {:?})",
+                        "the firmware stopped answering (no torque commands for tick {k} within {:?}, tick sent {sent} times)",
                         opts.peer_timeout
                     ));
                     break;
@@ -293,7 +514,7 @@ pub(crate) fn run_trial<S: Scenario>(
                 while Instant::now() < deadline && !stop.load(Ordering::Relaxed) {
                     if let Some(m) = link.recv(Duration::from_millis(50))? {
                         got = seen(&m, &mut last_cmd_tick);
-                        take(&m, arms, &mut fb, scenario);
+                        inbox.take(&m, accept);
                         if got {
                             break;
                         }
@@ -306,7 +527,7 @@ pub(crate) fn run_trial<S: Scenario>(
                     if seen(&m, &mut last_cmd_tick) {
                         late += 1;
                     }
-                    take(&m, arms, &mut fb, scenario);
+                    inbox.take(&m, accept);
                 }
                 if !got {
                     if stop.load(Ordering::Relaxed) {
@@ -321,17 +542,20 @@ pub(crate) fn run_trial<S: Scenario>(
             }
         }
         let cycle_start = Instant::now();
-        let flow = scenario.step(&tick, arms, &fb)?;
+        let flow = inbox.scenario.step(&tick, inbox.arms, inbox.fb)?;
         if k % 100 == 0 {
             bar.set_position(k);
-            bar.set_message(scenario.progress(arms));
+            bar.set_message(inbox.scenario.progress(inbox.arms));
         }
         if opts.mode == Mode::Realtime {
             if cycle_start.elapsed().as_secs_f64() > period {
                 late += 1;
             }
-            for a in arms.iter() {
+            for a in inbox.arms.iter() {
                 link.send(&a.joint_state(last_cmd_tick))?;
+            }
+            if hb_clock.due(k) {
+                heartbeats += send_heartbeats(link, k, inbox.arms, inbox.scenario)?;
             }
         }
         if flow == Flow::Done {
@@ -339,6 +563,7 @@ pub(crate) fn run_trial<S: Scenario>(
         }
     }
     bar.finish_and_clear();
+    let other_tick = inbox.other_tick;
 
     let firmware_exit = match fw.as_mut() {
         Some(f) => f
@@ -354,6 +579,7 @@ pub(crate) fn run_trial<S: Scenario>(
     };
     link.flush_log();
     let c = link.counters().since(&c0);
+    let fw_errors = watch.firmware_errors();
     Ok(Ran {
         link: LinkFigures {
             sim_time_s: ticks as f64 * period,
@@ -361,14 +587,85 @@ pub(crate) fn run_trial<S: Scenario>(
             deadline_misses: timing.as_ref().map_or(0, |t| t.deadline_misses) + late,
             frames_tx: c.tx,
             frames_rx: c.rx,
-            frame_errors: u64::from(c.errors) + u64::from(fb.fw_errors.unwrap_or(0)),
-            firmware_frame_errors: fb.fw_errors,
+            frame_errors: u64::from(c.errors) + fw_errors.unwrap_or(0),
+            firmware_frame_errors: fw_errors,
             bus_dropped: c.dropped,
             tick_compute_us: timing.as_ref().map(|t| t.compute_us.into()),
+            restarts: watch.restarts,
+            reuploads: watch.reuploads,
+            tick_resends: resends,
+            commands_other_tick: other_tick,
+            firmware_statuses: watch.statuses,
+            status_telemetry_pairs: watch.pairs,
+            unconfigured_ticks: watch.unconfigured_ticks,
+            unconfigured_fixture_ticks: watch.unconfigured_fixture_ticks,
+            first_unconfigured_fixture_tick: watch.first_unconfigured_fixture_tick,
+            heartbeats_sent: heartbeats,
+            heartbeat_lost: watch.heartbeat_lost,
+            heartbeats_lost: timing.as_ref().map(|t| t.node.counters.heartbeats_lost),
+            firmware_node: timing.as_ref().map(|t| t.node),
             firmware_exit,
             timing_error,
         },
         aborted,
         feedback: fb,
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn heartbeats_are_due_at_ten_hertz_of_simulated_time_in_lockstep() {
+        for (rate, every) in [(1000.0, 100), (100.0, 10), (333.0, 33), (20_000.0, 2000)] {
+            let mut c = HeartbeatClock::new(Mode::Lockstep, rate);
+            let due: Vec<u64> = (1..=3 * every + 1).filter(|&k| c.due(k)).collect();
+            assert_eq!(
+                due,
+                [1, every + 1, 2 * every + 1, 3 * every + 1],
+                "{rate} Hz"
+            );
+        }
+    }
+
+    #[test]
+    fn heartbeats_are_due_every_100_ms_of_wall_time_in_real_time() {
+        let mut c = HeartbeatClock::new(Mode::Realtime, 1000.0);
+        assert!(c.due(1), "the first at once");
+        assert!(!c.due(2), "not again within the period");
+        std::thread::sleep(HEARTBEAT_PERIOD);
+        assert!(c.due(3));
+        assert!(!c.due(4));
+    }
+
+    #[test]
+    fn the_stall_bound_fits_the_period_and_the_envelope() {
+        assert_eq!(stall_bound(1000.0), 5e-3);
+        assert_eq!(stall_bound(250.0), 12e-3);
+        assert_eq!(stall_bound(100.0), 20e-3);
+        for rate in [100.0, 150.0, 333.0, 1000.0, 4000.0, 20_000.0] {
+            let b = stall_bound(rate);
+            assert!(f64::from(b) > 1.0 / rate && b <= 0.02, "{rate} Hz: {b}");
+        }
+    }
+
+    #[test]
+    fn simulated_nodes_announce_themselves_honestly() {
+        let frames = RoleFrames { rx: 7, tx: 9 };
+        let Message::Status(s) = node_status(NodeRole::Perception, 42, 1234, frames, 0) else {
+            panic!("a status");
+        };
+        assert_eq!(
+            (s.node, s.tick, s.state, s.boot, s.config_version),
+            (NodeRole::Perception, 42, NodeState::Ok, 1234, 0)
+        );
+        assert_eq!((s.frames_rx, s.frames_tx, s.safe_reasons), (7, 9, 0));
+        // What the firmware decodes is what was sent.
+        let mut enc = shared::wire::codec::Encoder::new();
+        let mut frames = Vec::new();
+        enc.encode(&Message::Status(s), &mut |f| frames.push(f))
+            .expect("encodes");
+        assert_eq!(frames.len(), 1, "one CAN FD frame");
+    }
 }
