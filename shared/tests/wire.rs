@@ -955,6 +955,13 @@ fn table_receiver_nacks() {
     // Skipped chunk.
     rx.begin(&b).unwrap();
     assert_eq!(rx.chunk(&chunks[1]), Err(nack(5, NackReason::OutOfOrder)));
+    // The last chunk again as it was (a retransmission) is ignored; with other bytes it is not.
+    rx.begin(&b).unwrap();
+    rx.chunk(&chunks[0]).unwrap();
+    assert_eq!(rx.chunk(&chunks[0]), Ok(()));
+    let mut other = chunks[0].clone();
+    other.bytes[0] ^= 1;
+    assert_eq!(rx.chunk(&other), Err(nack(5, NackReason::OutOfOrder)));
     // Commit early: length mismatch.
     rx.begin(&b).unwrap();
     rx.chunk(&chunks[0]).unwrap();

@@ -24,7 +24,7 @@ use shared::wire::messages::{
 use shared_host::harness::{
     FirmwareArgs, FirmwareProcess, LoopMode, Output, Peer, RxFaults, UploadPolicy, upload,
 };
-use tests::{firmware_binary, test_bus};
+use tests::{optimised_binary, test_bus};
 
 const Q0: [f32; 7] = [0.0, 0.5, 0.0, -1.0, 0.0, 1.0, 0.0];
 /// REMOTE_STALE of the controller's status flags (firmware::controller::flags).
@@ -68,7 +68,12 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
         delay_ticks: 5,
         seed: 11,
     });
-    let mut fw = FirmwareProcess::spawn(&firmware_binary(), &args, &Output::Inherit).unwrap();
+    let mut fw = FirmwareProcess::spawn(
+        &optimised_binary("firmware-linux", "vf-firmware"),
+        &args,
+        &Output::Inherit,
+    )
+    .unwrap();
     assert!(bus.wait_for_peer(Duration::from_secs(10)).unwrap());
     if matches!(spec, shared_host::any::BusSpec::SocketCan(_)) {
         std::thread::sleep(Duration::from_millis(500));
@@ -82,10 +87,13 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
         k_vs: [k, k, k, 40.0, 40.0, 40.0],
         ..Config::default()
     };
+    // All faults at once leave an attempt (9 frames) a 40 % chance to arrive whole: resend
+    // often enough that 5 s hold many attempts.
     let policy = UploadPolicy {
         timeout: Duration::from_secs(5),
+        resend: Duration::from_millis(100),
+        max_resend: Duration::from_millis(250),
         pace: Duration::from_micros(50),
-        ..UploadPolicy::default()
     };
     let stop = std::sync::atomic::AtomicBool::new(false);
     let mut version = 1u16;

@@ -363,7 +363,8 @@ impl<const CAP: usize> TableReceiver<CAP> {
     /// Takes one chunk.
     ///
     /// # Errors
-    /// The nack to send: [`NackReason::UnknownVersion`], [`NackReason::OutOfOrder`],
+    /// The nack to send: [`NackReason::UnknownVersion`], [`NackReason::OutOfOrder`] (a chunk
+    /// skipped, or repeated with other bytes; the last chunk repeated as it was is ignored),
     /// [`NackReason::TooLong`].
     pub fn chunk(&mut self, c: &TableChunk) -> Result<(), TableNack> {
         let Some(b) = self.begin.filter(|b| b.version == c.version) else {
@@ -373,6 +374,17 @@ impl<const CAP: usize> TableReceiver<CAP> {
             });
         };
         if c.seq != self.next_seq {
+            // The chunk just taken, delivered again (a retransmission after a missed ACK):
+            // the same bytes at the same place, nothing to do.
+            let again = c.seq.wrapping_add(1) == self.next_seq
+                && self
+                    .len
+                    .checked_sub(c.bytes.len())
+                    .and_then(|start| self.buf.get(start..self.len))
+                    .is_some_and(|last| last == c.bytes.as_slice());
+            if again {
+                return Ok(());
+            }
             return Err(self.nack(c.version, NackReason::OutOfOrder));
         }
         let end = self.len.saturating_add(c.bytes.len());
