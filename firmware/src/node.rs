@@ -436,7 +436,14 @@ impl Node {
             }
             Message::Sync(s) => {
                 // Lockstep: the simulator's tick is the node's (a restarted node joins the
-                // run at the simulator's tick, not at 0).
+                // run at the simulator's tick, not at 0). A SYNC that goes back is a new run
+                // (the next trial starts again at tick 1): the states of the old run say
+                // nothing about freshness in the new one.
+                let reference = self.sync_tick.unwrap_or(self.tick);
+                if tick16_delta(tick16(s.tick), tick16(reference)) <= 0 {
+                    self.last_state_tick = [None; 2];
+                    self.pending = [None, None];
+                }
                 self.sync_tick = Some(s.tick);
                 Event::Sync {
                     tick: s.tick,

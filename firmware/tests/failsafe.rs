@@ -462,3 +462,22 @@ fn every_swap_blends_at_the_slew_rate() {
     check(&mut r, 100, true, &mut peak);
     assert!(moment(&prev).is_finite());
 }
+
+#[test]
+fn a_sync_that_goes_back_starts_a_new_run() {
+    // The next trial of a simulator that keeps the firmware starts again at tick 1.
+    let mut r = running(&vision_cfg());
+    for _ in 0..2000 {
+        r.step();
+    }
+    r.k = 1;
+    for _ in 0..5 {
+        r.step();
+    }
+    let o = r.step();
+    assert_eq!(o.status.mode, Mode::Running);
+    assert_eq!(
+        o.status.flags & firmware::controller::flags::REMOTE_STALE,
+        0
+    );
+}
