@@ -8,4 +8,4 @@
 usage_or_exit $# 2 "SOAK_TEST_BINARY TICKS"
 require_vcan0
 echo "== process soak on vcan0, $2 ticks =="
-VF_TEST_CAN=vcan0 VF_SOAK_TICKS=$2 "$1" --test-threads 1 --nocapture
+VF_TEST_CAN=vcan0 VF_SOAK_TICKS=$2 VF_SOAK_WAIT_MS=20 "$1" --test-threads 1 --nocapture

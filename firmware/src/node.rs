@@ -61,6 +61,9 @@ const VISION_QUEUE: usize = MAX_EXPERTS * 2;
 /// the command of tick `k` and is used by tick `k + 1`; a few ticks of transport delay are
 /// tolerated, anything older is stale.
 pub const STATE_MAX_AGE_TICKS: i16 = 3;
+/// A SYNC this many ticks or more behind the node's tick starts a new run (a simulator's next
+/// trial, which counts from 1 again); one less far behind is a stale SYNC and dropped.
+pub const NEW_RUN_TICKS: i16 = 1000;
 /// Ticks a drive fault (`FAULT`, or no `VALID`) holds the safe state after the last faulty
 /// state: 100 ms at 1 kHz.
 pub const DRIVE_FAULT_HOLD_TICKS: u32 = 100;
@@ -439,8 +442,16 @@ impl Node {
                 // run at the simulator's tick, not at 0). A SYNC that goes back is a new run
                 // (the next trial starts again at tick 1): the states of the old run say
                 // nothing about freshness in the new one.
+                // A SYNC a little behind (duplicated, reordered, delayed) is stale and
+                // dropped: taking it would move the clock back and forget which states were
+                // used.
                 let reference = self.sync_tick.unwrap_or(self.tick);
-                if tick16_delta(tick16(s.tick), tick16(reference)) <= 0 {
+                let d = tick16_delta(tick16(s.tick), tick16(reference));
+                if d <= 0 && d > -NEW_RUN_TICKS {
+                    self.counters.syncs_stale = self.counters.syncs_stale.saturating_add(1);
+                    return Event::None;
+                }
+                if d <= 0 {
                     self.last_state_tick = [None; 2];
                     self.pending = [None, None];
                 }

@@ -481,3 +481,22 @@ fn a_sync_that_goes_back_starts_a_new_run() {
         0
     );
 }
+
+#[test]
+fn a_late_or_repeated_sync_is_stale() {
+    let mut r = running(&vision_cfg());
+    for _ in 0..1000 {
+        r.step();
+    }
+    let k = r.k;
+    for t in [k - 1, k - 3, k - 900] {
+        r.got.clear();
+        r.deliver(&Message::Sync(shared::wire::messages::Sync {
+            tick: t,
+            time_us: u64::from(t) * 1000,
+        }));
+    }
+    assert_eq!(r.node.counters().syncs_stale, 3);
+    // The next tick still runs on fresh states.
+    assert_eq!(r.step().status.mode, Mode::Running);
+}

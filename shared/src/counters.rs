@@ -44,6 +44,9 @@ pub struct NodeCounters {
     pub bus_faults: u32,
     /// Heartbeat timeouts of other nodes.
     pub heartbeats_lost: u32,
+    /// SYNC frames dropped as stale (duplicated, reordered or delayed: not newer than the
+    /// node's tick, and less than `NEW_RUN_TICKS` behind it).
+    pub syncs_stale: u32,
 }
 
 /// Event counters of the controller (`firmware::Controller`) since start (saturating).

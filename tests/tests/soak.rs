@@ -115,6 +115,14 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
 
     let mut expert = x0;
     expert.position.x += 0.02;
+    // How long a tick waits for its torque commands (a skipped tick costs this much):
+    // `VF_SOAK_WAIT_MS`, 5 ms by default (the VM, emulated, needs more).
+    let wait = Duration::from_millis(
+        std::env::var("VF_SOAK_WAIT_MS")
+            .ok()
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(5),
+    );
     let (mut commands, mut missing) = (0u64, 0u64);
     for k in 1..=n_ticks {
         let now = u64::from(k) * 1000;
@@ -162,7 +170,7 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
         }
         let mut got = 0;
         // A lost SYNC or state skips the tick (lockstep): wait briefly, then go on.
-        peer.recv_until(Duration::from_millis(20), |m| {
+        peer.recv_until(wait, |m| {
             if matches!(m, Message::TorqueCommand(_)) {
                 got += 1;
             }
