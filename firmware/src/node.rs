@@ -447,7 +447,10 @@ impl Node {
                 // used.
                 let reference = self.sync_tick.unwrap_or(self.tick);
                 let d = tick16_delta(tick16(s.tick), tick16(reference));
-                if d <= 0 && d > -NEW_RUN_TICKS {
+                // A node that has not ticked yet takes any SYNC (a restarted firmware joins
+                // the run wherever it is).
+                let started = self.sync_tick.is_some() || self.tick != 0;
+                if started && d <= 0 && d > -NEW_RUN_TICKS {
                     self.counters.syncs_stale = self.counters.syncs_stale.saturating_add(1);
                     return Event::None;
                 }

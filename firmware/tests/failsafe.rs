@@ -500,3 +500,16 @@ fn a_late_or_repeated_sync_is_stale() {
     // The next tick still runs on fresh states.
     assert_eq!(r.step().status.mode, Mode::Running);
 }
+
+#[test]
+fn a_fresh_node_takes_any_sync() {
+    // A restarted firmware joining a run at tick 65 000 (its 16 bits look "behind" tick 0).
+    let mut r = Rig::new();
+    r.configure(&vision_cfg(), 1);
+    r.k = 65_000;
+    for _ in 0..5 {
+        r.step();
+    }
+    assert_eq!(r.node.counters().syncs_stale, 0);
+    assert_eq!(r.step().status.mode, Mode::Running);
+}
