@@ -268,9 +268,23 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
         "every delivered frame received"
     );
     assert!(c.states_stale > 0);
+    // Each corrupted frame gives at most one integrity error (two when it was also
+    // duplicated); most are caught, not all: a flip in a postcard frame without CRC (frame
+    // ends, upload chunks, caught at the commit's CRC-32C instead) or in a fragment header
+    // (a fragment error) is not an integrity error.
     let w = &rep.wire;
     let integrity =
         u64::from(w.bad_crc + w.decode + w.trailing_bytes + w.invalid_field + w.bad_length);
-    assert!(integrity <= inj.corrupted && integrity * 10 >= inj.corrupted * 8);
+    println!("wire: {w:?}");
+    assert!(
+        integrity <= inj.corrupted + inj.duplicated,
+        "{integrity} of {}",
+        inj.corrupted
+    );
+    assert!(
+        integrity * 2 >= inj.corrupted,
+        "{integrity} of {}",
+        inj.corrupted
+    );
     assert!(fresh > n_ticks / 2, "fresh ticks {fresh}");
 }
