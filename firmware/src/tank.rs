@@ -26,10 +26,6 @@ use nalgebra::Vector6;
 pub struct Tank {
     level: f32,
     capacity: f32,
-    /// Energy delivered to the arm since creation (J), for tests and telemetry.
-    delivered: f32,
-    /// Energy absorbed from the arm since creation (J).
-    absorbed: f32,
 }
 
 impl Tank {
@@ -38,8 +34,6 @@ impl Tank {
         Self {
             level: capacity,
             capacity,
-            delivered: 0.0,
-            absorbed: 0.0,
         }
     }
 
@@ -54,16 +48,6 @@ impl Tank {
     /// Energy left (J).
     pub fn level(&self) -> f32 {
         self.level
-    }
-
-    /// Energy delivered to the arm so far (J).
-    pub fn delivered(&self) -> f32 {
-        self.delivered
-    }
-
-    /// Energy absorbed from the arm so far (J).
-    pub fn absorbed(&self) -> f32 {
-        self.absorbed
     }
 
     /// Accounts one period: `felt` is the fixture wrench `[f; m]` the arm felt during it,
@@ -81,11 +65,6 @@ impl Tank {
     ) -> f32 {
         let e = felt.dot(twist) * dt - if dissipated > 0.0 { dissipated } else { 0.0 };
         if e.is_finite() {
-            if e > 0.0 {
-                self.delivered += e;
-            } else {
-                self.absorbed -= e;
-            }
             self.level -= e;
         } else {
             // A non-finite twist says nothing about the energy: empty the tank (safe side).
