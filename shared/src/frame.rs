@@ -44,8 +44,15 @@ pub const FD_LENGTHS: [usize; 16] = [0, 1, 2, 3, 4, 5, 6, 7, 8, 12, 16, 20, 24, 
 
 /// The smallest valid CAN FD length that holds `n` bytes (`None` above 64): a sender pads a
 /// payload up to it.
-pub fn fd_padded_len(n: usize) -> Option<usize> {
-    FD_LENGTHS.iter().copied().find(|&l| l >= n)
+pub const fn fd_padded_len(n: usize) -> Option<usize> {
+    let mut i = 0;
+    while i < FD_LENGTHS.len() {
+        if FD_LENGTHS[i] >= n {
+            return Some(FD_LENGTHS[i]);
+        }
+        i += 1;
+    }
+    None
 }
 
 /// A CAN or CAN FD frame.

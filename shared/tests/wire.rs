@@ -55,6 +55,8 @@ fn status(node: NodeRole) -> Status {
         boot: 12,
         safe_reasons: 0x0021,
         heartbeat_lost: 0x05,
+        epoch: 3,
+        key_check: 0xBEEF,
     }
 }
 
@@ -1396,10 +1398,19 @@ fn message() -> impl Strategy<Value = Message> {
             0..5u8,
             any::<u16>(),
             any::<[u32; 3]>(),
-            any::<(u16, u32, u16, u8)>()
+            any::<(u16, u32, u16, u8)>(),
+            any::<(u32, u16)>()
         )
             .prop_map(
-                |(n, tick, st, flags, c, (config_version, boot, safe_reasons, heartbeat_lost))| {
+                |(
+                    n,
+                    tick,
+                    st,
+                    flags,
+                    c,
+                    (config_version, boot, safe_reasons, heartbeat_lost),
+                    (epoch, key_check),
+                )| {
                     Message::Status(Status {
                         node: NodeRole::from_index(n).unwrap(),
                         tick,
@@ -1412,6 +1423,8 @@ fn message() -> impl Strategy<Value = Message> {
                         boot,
                         safe_reasons,
                         heartbeat_lost,
+                        epoch,
+                        key_check,
                     })
                 }
             ),

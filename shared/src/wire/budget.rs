@@ -116,8 +116,9 @@ impl Flow {
     }
 }
 
-/// Frame of [`crate::wire::messages::Sync`]: FD, [`layout::SYNC_LEN`] bytes.
-pub const SYNC_FRAME_LEN: usize = layout::SYNC_LEN;
+/// Frame of [`crate::wire::messages::Sync`]: FD, [`layout::SYNC_LEN`] bytes and the
+/// authenticator trailer ([`crate::wire::secoc::TRAILER_LEN`]).
+pub const SYNC_FRAME_LEN: usize = layout::SYNC_LEN + crate::wire::secoc::TRAILER_LEN;
 /// Frame of [`crate::wire::messages::JointState`]: FD, [`layout::JOINT_STATE_LEN`] bytes.
 pub const JOINT_STATE_FRAME_LEN: usize = layout::JOINT_STATE_LEN;
 /// Frame of [`crate::wire::messages::TorqueCommand`]: FD, [`layout::TORQUE_LEN`] bytes.
@@ -128,13 +129,14 @@ pub const STATUS_FRAME_LEN: usize = layout::STATUS_LEN;
 /// padded to the FD length 64.
 pub const TELEMETRY_FRAME_LEN: usize = 64;
 /// Fragments of one [`crate::wire::messages::VisionExpert`] while `id` < 16384 and
-/// `stamp_us` < 2⁴⁹ (both 64-byte FD frames).
+/// `stamp_us` < 2⁴⁹ (both 64-byte FD frames; the authenticator trailer takes the place of
+/// the CRC-32C, so authentication adds no frame).
 pub const EXPERT_FRAMES: u32 = 2;
 /// Frame length of each expert fragment.
 pub const EXPERT_FRAME_LEN: usize = 64;
-/// [`crate::wire::messages::VisionFrameEnd`]: a classic frame of 7 bytes (count + a camera
-/// stamp below 2⁴² µs).
-pub const FRAME_END_LEN: usize = 7;
+/// [`crate::wire::messages::VisionFrameEnd`]: 7 postcard bytes (count + a camera stamp below
+/// 2⁴² µs) and the 5-byte authenticator trailer, an FD frame of 12 bytes.
+pub const FRAME_END_LEN: usize = 12;
 
 /// What crosses one bus, per second.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -197,7 +199,7 @@ impl Traffic {
             Flow {
                 name: "VisionFrameEnd",
                 len: FRAME_END_LEN,
-                fd: false,
+                fd: true,
                 frames_per_s: if self.experts > 0 { self.camera_hz } else { 0 },
             },
             Flow {
@@ -348,7 +350,7 @@ mod tests {
                 TORQUE_FRAME_LEN,
                 STATUS_FRAME_LEN
             ),
-            (16, 64, 20, 32)
+            (20, 64, 20, 48)
         );
         assert_eq!(
             crate::frame::fd_padded_len(Telemetry::POSTCARD_MAX_SIZE),
@@ -365,9 +367,9 @@ mod tests {
         // µs of bus time per second, flow by flow (docs/protocol.md, per-bus table).
         assert_eq!(
             per_flow_us(&BUS_A),
-            [0, 168_800, 80_800, 162_048, 3_750, 10_480, 3_144, 16_880]
+            [0, 168_800, 80_800, 162_048, 1_914, 13_680, 4_104, 16_880]
         );
-        assert_eq!(BUS_A.load_ppm(NOMINAL_RATES), 445_902);
+        assert_eq!(BUS_A.load_ppm(NOMINAL_RATES), 448_226);
         assert!(BUS_A.load_ppm(NOMINAL_RATES) <= LOAD_LIMIT_PPM);
         // Headroom: five more experts at 30 Hz still fit, a sixth does not.
         assert_eq!(BUS_A.max_experts(NOMINAL_RATES, LOAD_LIMIT_PPM), Some(21));
@@ -377,9 +379,9 @@ mod tests {
     fn bus_b_is_under_half_load() {
         assert_eq!(
             per_flow_us(&BUS_B),
-            [0, 168_800, 80_800, 0, 0, 10_480, 1_048, 0]
+            [0, 168_800, 80_800, 0, 0, 13_680, 1_368, 0]
         );
-        assert_eq!(BUS_B.load_ppm(NOMINAL_RATES), 261_128);
+        assert_eq!(BUS_B.load_ppm(NOMINAL_RATES), 264_648);
         assert!(BUS_B.load_ppm(NOMINAL_RATES) <= LOAD_LIMIT_PPM);
     }
 
@@ -389,12 +391,12 @@ mod tests {
         assert_eq!(
             per_flow_us(&LOCKSTEP_SIM),
             [
-                71_800, 337_600, 161_600, 162_048, 3_750, 10_480, 4_192, 16_880
+                80_800, 337_600, 161_600, 162_048, 1_914, 13_680, 5_472, 16_880
             ]
         );
-        assert_eq!(LOCKSTEP_SIM.load_ppm(NOMINAL_RATES), 768_350);
+        assert_eq!(LOCKSTEP_SIM.load_ppm(NOMINAL_RATES), 779_994);
         // The same traffic in real time (no SYNC) on one bus: still far over the target …
-        assert_eq!(ONE_BUS_DEPLOYMENT.load_ppm(NOMINAL_RATES), 696_550);
+        assert_eq!(ONE_BUS_DEPLOYMENT.load_ppm(NOMINAL_RATES), 699_194);
         // … two arms' cyclic frames alone take the whole target (49.9 %) …
         let arms_only = Traffic {
             experts: 0,
@@ -409,7 +411,7 @@ mod tests {
             experts: 0,
             ..ONE_BUS_DEPLOYMENT
         };
-        assert_eq!(no_vision.load_ppm(NOMINAL_RATES), 530_752);
+        assert_eq!(no_vision.load_ppm(NOMINAL_RATES), 535_232);
         assert_eq!(
             ONE_BUS_DEPLOYMENT.max_experts(NOMINAL_RATES, LOAD_LIMIT_PPM),
             None

@@ -23,8 +23,18 @@
 //! little-endian bytes followed by all postcard and padding bytes of the message (so a stream
 //! delivered under the wrong identifier fails the check).
 //!
+//! **Authenticated kinds** ([`super::secoc`]: SYNC, vision, table uploads, freshness sync) end
+//! with a 5-byte authenticator trailer (freshness byte ‖ 32-bit MAC), always the last bytes
+//! of the (last) frame: a fixed layout is followed by it, a single frame is
+//! `[postcard][zero padding][trailer]` of the smallest length that holds both, and in a
+//! fragmented message the trailer takes the place of the CRC-32C (a 32-bit MAC detects a
+//! corrupted stream as a 32-bit check would; both would not fit two frames). The MAC covers
+//! the identifier and every byte before the trailer; it is checked before the bytes are parsed.
+//!
 //! [`Reassembler`] parses untrusted frames of all three framings and turns every malformed
-//! input into a [`WireError`], counted in its [`WireCounters`].
+//! input into a [`WireError`], counted in its [`WireCounters`]; its [`Verify`] decides whether
+//! an authenticated frame is authentic ([`super::secoc::Verifier`] in the controller,
+//! [`Unverified`] for monitors).
 
 use heapless::Vec;
 use postcard::experimental::max_size::MaxSize;
@@ -35,9 +45,10 @@ use super::error::{WireCounters, WireError};
 use super::ids::{MessageKind, message_table};
 use super::layout;
 use super::messages::{
-    GuideTelemetry, Message, TableAck, TableBegin, TableChunk, TableCommit, TableNack, Telemetry,
-    VisionClear, VisionExpert, VisionFrameEnd, VisionRemove,
+    FreshnessSync, GuideTelemetry, Message, TableAck, TableBegin, TableChunk, TableCommit,
+    TableNack, Telemetry, VisionClear, VisionExpert, VisionFrameEnd, VisionRemove,
 };
+use super::secoc::{self, NoSign, Sign, TRAILER_LEN, Unverified, Verify};
 use crate::frame::{Frame, MAX_CLASSIC_LEN, MAX_FD_LEN, fd_padded_len};
 
 /// Bytes of fragment header.
@@ -86,9 +97,43 @@ macro_rules! max_postcard_len {
 }
 message_table!(max_postcard_len);
 
-/// Fragments needed for `postcard_len` bytes of message (plus the CRC).
-pub const fn fragments_for(postcard_len: usize) -> usize {
-    (postcard_len + CRC_LEN).div_ceil(FRAGMENT_PAYLOAD)
+/// True when frames of `kind` end with an authenticator trailer ([`super::secoc`]).
+pub const fn is_authenticated(kind: MessageKind) -> bool {
+    secoc::is_authenticated(kind.id())
+}
+
+/// Bytes that end a fragmented message of `kind`: the authenticator trailer for an
+/// authenticated kind, otherwise the CRC-32C.
+pub const fn stream_tail_len(kind: MessageKind) -> usize {
+    if is_authenticated(kind) {
+        TRAILER_LEN
+    } else {
+        CRC_LEN
+    }
+}
+
+/// Fragments needed for `postcard_len` bytes of a message of `kind` (plus its tail).
+pub const fn fragments_for(kind: MessageKind, postcard_len: usize) -> usize {
+    (postcard_len + stream_tail_len(kind)).div_ceil(FRAGMENT_PAYLOAD)
+}
+
+/// Length of a single frame carrying `n` bytes (postcard bytes, plus the trailer of an
+/// authenticated kind): classic up to 8 bytes, otherwise the next valid FD length.
+const fn single_len(n: usize) -> Option<usize> {
+    if n <= MAX_CLASSIC_LEN {
+        Some(n)
+    } else {
+        fd_padded_len(n)
+    }
+}
+
+/// Bytes of authenticator trailer in a single or fixed frame of `kind`.
+const fn trailer_len(kind: MessageKind) -> usize {
+    if is_authenticated(kind) {
+        TRAILER_LEN
+    } else {
+        0
+    }
 }
 
 /// The framing of `kind`.
@@ -97,10 +142,10 @@ pub const fn framing(kind: MessageKind) -> Framing {
         return Framing::Fixed(len);
     }
     let max = max_postcard_len(kind);
-    if max <= MAX_FD_LEN {
+    if max + trailer_len(kind) <= MAX_FD_LEN {
         Framing::Single
     } else {
-        Framing::Fragmented(fragments_for(max))
+        Framing::Fragmented(fragments_for(kind, max))
     }
 }
 
@@ -196,6 +241,16 @@ fn frame(id: u16, data: &[u8], fd: bool) -> Result<Frame, WireError> {
     f.map_err(|_| WireError::Encode)
 }
 
+/// Writes the trailer for the `len` bytes before it at `buf[len..len + TRAILER_LEN]`.
+fn seal(id: u16, buf: &mut [u8], len: usize, signer: &mut impl Sign) -> Result<usize, WireError> {
+    let t = signer.sign(id, slice(buf, len)?)?;
+    let end = len + TRAILER_LEN;
+    buf.get_mut(len..end)
+        .ok_or(WireError::Encode)?
+        .copy_from_slice(&t);
+    Ok(end)
+}
+
 fn slice(buf: &[u8], len: usize) -> Result<&[u8], WireError> {
     buf.get(..len).ok_or(WireError::Encode)
 }
@@ -203,16 +258,31 @@ fn slice(buf: &[u8], len: usize) -> Result<&[u8], WireError> {
 /// Encodes `msg` into its CAN frames and hands each one to `emit`, in order; returns the
 /// number of frames. `counter` is the message counter of a fragmented message (only its low
 /// four bits are sent); single frames ignore it. Nothing is emitted when an error is returned.
+/// Authenticated kinds cannot be encoded without a signer ([`encode_signed`]).
 ///
 /// # Errors
 /// [`WireError::NonFinite`] for a NaN/∞ float, [`WireError::InvalidField`] for an undefined
-/// guide index, [`WireError::Encode`] if serialisation fails (a bug).
+/// guide index, [`WireError::Encode`] if serialisation fails (a bug) or the kind is
+/// authenticated.
 pub fn encode<F: FnMut(Frame)>(
     msg: &Message,
     counter: u8,
     emit: &mut F,
 ) -> Result<usize, WireError> {
-    let frames = encode_frames(msg, counter)?;
+    encode_signed(msg, counter, &mut NoSign, emit)
+}
+
+/// [`encode`] with `signer` sealing the frames of an authenticated kind.
+///
+/// # Errors
+/// As [`encode`], and the signer's ([`WireError::NoFreshness`]).
+pub fn encode_signed<F: FnMut(Frame)>(
+    msg: &Message,
+    counter: u8,
+    signer: &mut impl Sign,
+    emit: &mut F,
+) -> Result<usize, WireError> {
+    let frames = encode_frames_signed(msg, counter, signer)?;
     let n = frames.len();
     for f in frames {
         emit(f);
@@ -225,30 +295,48 @@ pub fn encode<F: FnMut(Frame)>(
 /// # Errors
 /// As [`encode`].
 pub fn encode_frames(msg: &Message, counter: u8) -> Result<Vec<Frame, MAX_FRAGMENTS>, WireError> {
+    encode_frames_signed(msg, counter, &mut NoSign)
+}
+
+/// As [`encode_signed`], returning the frames in a fixed-capacity vector.
+///
+/// # Errors
+/// As [`encode_signed`].
+pub fn encode_frames_signed(
+    msg: &Message,
+    counter: u8,
+    signer: &mut impl Sign,
+) -> Result<Vec<Frame, MAX_FRAGMENTS>, WireError> {
     let msg = validate(msg.clone())?;
     let kind = msg.kind();
     let id = kind.id();
+    let auth = is_authenticated(kind);
     let mut out = Vec::new();
     let mut buf = [0u8; MAX_STREAM_LEN];
     match framing(kind) {
         Framing::Fixed(_) => {
-            let len = layout::emit(&msg, &mut buf)?.ok_or(WireError::Encode)?;
+            let mut len = layout::emit(&msg, &mut buf)?.ok_or(WireError::Encode)?;
+            if auth {
+                len = seal(id, &mut buf, len, signer)?;
+            }
             out.push(frame(id, slice(&buf, len)?, true)?)
                 .map_err(|_| WireError::Encode)?;
         }
         Framing::Single => {
             let n = to_postcard(&msg, &mut buf)?;
-            let f = if n <= MAX_CLASSIC_LEN {
-                frame(id, slice(&buf, n)?, false)?
-            } else {
-                let len = fd_padded_len(n).ok_or(WireError::Encode)?;
-                frame(id, slice(&buf, len)?, true)?
-            };
-            out.push(f).map_err(|_| WireError::Encode)?;
+            let t = trailer_len(kind);
+            let mut len = single_len(n + t).ok_or(WireError::Encode)?;
+            if auth {
+                // Zero padding between the postcard bytes and the trailer (`buf` is zeroed).
+                len = seal(id, &mut buf, len - t, signer)?;
+            }
+            out.push(frame(id, slice(&buf, len)?, len > MAX_CLASSIC_LEN)?)
+                .map_err(|_| WireError::Encode)?;
         }
         Framing::Fragmented(_) => {
             let n = to_postcard(&msg, &mut buf)?;
-            let count = fragments_for(n);
+            let tail = stream_tail_len(kind);
+            let count = fragments_for(kind, n);
             if count > MAX_FRAGMENTS {
                 return Err(WireError::TooManyFragments);
             }
@@ -256,14 +344,23 @@ pub fn encode_frames(msg: &Message, counter: u8) -> Result<Vec<Frame, MAX_FRAGME
             let last_start = last.saturating_mul(FRAGMENT_PAYLOAD);
             let in_last = n.saturating_sub(last_start);
             let last_len =
-                fd_padded_len(FRAGMENT_HEADER_LEN + in_last + CRC_LEN).ok_or(WireError::Encode)?;
+                fd_padded_len(FRAGMENT_HEADER_LEN + in_last + tail).ok_or(WireError::Encode)?;
             // Postcard bytes plus the zero padding of the last fragment (`buf` is zeroed
-            // beyond `n`); the CRC covers the identifier and all of them.
-            let stream_len = last_start + last_len - FRAGMENT_HEADER_LEN - CRC_LEN;
-            let mut crc = crc32c_digest();
-            crc.update(&id.to_le_bytes());
-            crc.update(slice(&buf, stream_len)?);
-            let sum = crc.finalize().to_le_bytes();
+            // beyond `n`); the CRC or MAC covers the identifier and all of them.
+            let stream_len = last_start + last_len - FRAGMENT_HEADER_LEN - tail;
+            let mut sum = [0u8; TRAILER_LEN];
+            let sum = if auth {
+                sum = signer.sign(id, slice(&buf, stream_len)?)?;
+                slice(&sum, TRAILER_LEN)?
+            } else {
+                let mut crc = crc32c_digest();
+                crc.update(&id.to_le_bytes());
+                crc.update(slice(&buf, stream_len)?);
+                sum.get_mut(..CRC_LEN)
+                    .ok_or(WireError::Encode)?
+                    .copy_from_slice(&crc.finalize().to_le_bytes());
+                slice(&sum, CRC_LEN)?
+            };
             for index in 0..count {
                 let start = index.saturating_mul(FRAGMENT_PAYLOAD);
                 let mut f = [0u8; MAX_FD_LEN];
@@ -280,9 +377,9 @@ pub fn encode_frames(msg: &Message, counter: u8) -> Result<Vec<Frame, MAX_FRAGME
                     body.get_mut(..rest.len())
                         .ok_or(WireError::Encode)?
                         .copy_from_slice(rest);
-                    body.get_mut(rest.len()..rest.len() + CRC_LEN)
+                    body.get_mut(rest.len()..rest.len() + tail)
                         .ok_or(WireError::Encode)?
-                        .copy_from_slice(&sum);
+                        .copy_from_slice(sum);
                     last_len
                 };
                 out.push(frame(id, slice(&f, len)?, true)?)
@@ -293,28 +390,50 @@ pub fn encode_frames(msg: &Message, counter: u8) -> Result<Vec<Frame, MAX_FRAGME
     Ok(out)
 }
 
-/// A sender: encodes messages with a message counter that advances per fragmented message.
+/// A sender: encodes messages with a message counter that advances per fragmented message,
+/// sealing authenticated kinds with its signer `S` ([`NoSign`]: it sends none).
 #[derive(Debug, Clone, Default)]
-pub struct Encoder {
+pub struct Encoder<S: Sign = NoSign> {
     counter: u8,
+    signer: S,
 }
 
 impl Encoder {
-    /// A sender whose first fragmented message has counter 0.
+    /// A sender of unauthenticated kinds whose first fragmented message has counter 0.
     pub const fn new() -> Self {
-        Self { counter: 0 }
+        Self {
+            counter: 0,
+            signer: NoSign,
+        }
+    }
+}
+
+impl<S: Sign> Encoder<S> {
+    /// A sender that seals authenticated kinds with `signer`.
+    pub const fn with_signer(signer: S) -> Self {
+        Self { counter: 0, signer }
     }
 
-    /// Encodes `msg` (see [`encode`]) and advances the counter if it was fragmented.
+    /// The signer.
+    pub fn signer(&self) -> &S {
+        &self.signer
+    }
+
+    /// The signer, to update its freshness.
+    pub fn signer_mut(&mut self) -> &mut S {
+        &mut self.signer
+    }
+
+    /// Encodes `msg` (see [`encode_signed`]) and advances the counter if it was fragmented.
     ///
     /// # Errors
-    /// As [`encode`].
+    /// As [`encode_signed`].
     pub fn encode<F: FnMut(Frame)>(
         &mut self,
         msg: &Message,
         emit: &mut F,
     ) -> Result<usize, WireError> {
-        let n = encode(msg, self.counter, emit)?;
+        let n = encode_signed(msg, self.counter, &mut self.signer, emit)?;
         if matches!(framing(msg.kind()), Framing::Fragmented(_)) {
             self.counter = self.counter.wrapping_add(1) & 0x0F;
         }
@@ -331,37 +450,76 @@ fn kind_of(frame: &Frame) -> Result<MessageKind, WireError> {
     MessageKind::from_id(id).ok_or(WireError::UnknownId)
 }
 
-/// Decodes a frame of a fixed or single framing without any state. `Ok(None)` for a frame
-/// of a fragmented kind (give it to a [`Reassembler`]).
+/// Splits an authenticated frame's bytes into the authentic part and its trailer, and has
+/// `verifier` check them; returns the authentic part.
+fn open<'a>(id: u16, data: &'a [u8], verifier: &mut impl Verify) -> Result<&'a [u8], WireError> {
+    let split = data
+        .len()
+        .checked_sub(TRAILER_LEN)
+        .ok_or(WireError::BadLength)?;
+    let (body, trailer) = data.split_at_checked(split).ok_or(WireError::BadLength)?;
+    let trailer: &[u8; TRAILER_LEN] = trailer.try_into().map_err(|_| WireError::BadLength)?;
+    verifier.verify(id, body, trailer)?;
+    Ok(body)
+}
+
+/// Decodes a frame of a fixed or single framing, **without authenticating it** (the
+/// trailer of an authenticated kind is stripped unchecked: for monitors and logs). `Ok(None)`
+/// for a frame of a fragmented kind (give it to a [`Reassembler`]).
 ///
 /// # Errors
 /// Any [`WireError`] but the fragment ones.
 pub fn decode_single(frame: &Frame) -> Result<Option<Message>, WireError> {
+    decode_single_verified(frame, &mut Unverified)
+}
+
+/// [`decode_single`] with `verifier` checking the trailer of an authenticated kind before
+/// anything else is parsed (after the length).
+///
+/// # Errors
+/// As [`decode_single`], and [`WireError::Unauthentic`].
+pub fn decode_single_verified(
+    frame: &Frame,
+    verifier: &mut impl Verify,
+) -> Result<Option<Message>, WireError> {
     let kind = kind_of(frame)?;
-    let data = frame.data();
+    let mut data = frame.data();
+    let auth = is_authenticated(kind);
     match framing(kind) {
-        Framing::Fixed(_) => layout::parse(kind, data).map(Some),
+        Framing::Fixed(len) => {
+            if auth {
+                if data.len() != len + TRAILER_LEN {
+                    return Err(WireError::BadLength);
+                }
+                data = open(kind.id(), data, verifier)?;
+            }
+            layout::parse(kind, data).map(Some)
+        }
         Framing::Single => {
+            let len = data.len();
+            if auth {
+                data = open(kind.id(), data, verifier)?;
+            }
             let (msg, used) = from_postcard(kind, data)?;
-            check_padding(data.get(used..).unwrap_or(&[]), used, data.len())?;
+            check_padding(
+                data.get(used..).unwrap_or(&[]),
+                used + trailer_len(kind),
+                len,
+            )?;
             validate(msg).map(Some)
         }
         Framing::Fragmented(_) => Ok(None),
     }
 }
 
-/// Checks that `rest` (after `used` message bytes in a `len`-byte payload) is minimal zero
-/// padding: none up to 8 bytes, otherwise up to the next valid FD length.
-fn check_padding(rest: &[u8], used: usize, len: usize) -> Result<(), WireError> {
+/// Checks that `rest` (after the message bytes, `needed` bytes with the trailer, in a
+/// `len`-byte payload) is minimal zero padding: none up to 8 bytes, otherwise up to the next
+/// valid FD length.
+fn check_padding(rest: &[u8], needed: usize, len: usize) -> Result<(), WireError> {
     if rest.iter().any(|&b| b != 0) {
         return Err(WireError::TrailingBytes);
     }
-    let want = if used <= MAX_CLASSIC_LEN {
-        Some(used)
-    } else {
-        fd_padded_len(used)
-    };
-    if want == Some(len) {
+    if single_len(needed) == Some(len) {
         Ok(())
     } else {
         Err(WireError::BadLength)
@@ -420,7 +578,9 @@ impl Slot {
 
 /// The receiving side: decodes frames of every framing and reassembles fragmented messages
 /// in up to `SLOTS` buffers (several messages may be in flight per identifier, told apart by
-/// their message counter).
+/// their message counter). `V` checks the trailer of authenticated kinds: the default,
+/// [`Unverified`], does not authenticate (monitors, logs); a node that acts on frames uses
+/// [`super::secoc::Verifier`] through [`Reassembler::with_verifier`].
 ///
 /// Memory is fixed: `SLOTS × (MAX_STREAM_LEN + 24)` bytes. Fragments of one message must
 /// arrive in order (CAN keeps the order of one sender's frames on one identifier); repeats
@@ -428,10 +588,11 @@ impl Slot {
 /// remembered (to recognise repeats of its fragments) until the next message on its
 /// identifier starts, its slot is needed, or the timeout passes.
 #[derive(Debug, Clone)]
-pub struct Reassembler<const SLOTS: usize = 4> {
+pub struct Reassembler<const SLOTS: usize = 4, V: Verify = Unverified> {
     slots: [Slot; SLOTS],
     timeout_us: u64,
     counters: WireCounters,
+    verifier: V,
 }
 
 impl<const SLOTS: usize> Default for Reassembler<SLOTS> {
@@ -441,12 +602,21 @@ impl<const SLOTS: usize> Default for Reassembler<SLOTS> {
 }
 
 impl<const SLOTS: usize> Reassembler<SLOTS> {
+    /// A reassembler that drops an incomplete message `timeout_us` after its last fragment
+    /// and does not authenticate.
+    pub const fn new(timeout_us: u64) -> Self {
+        Self::with_verifier(timeout_us, Unverified)
+    }
+}
+
+impl<const SLOTS: usize, V: Verify> Reassembler<SLOTS, V> {
     const SLOTS_OK: () = assert!(SLOTS >= 1, "at least one reassembly slot");
 
-    /// A reassembler that drops an incomplete message `timeout_us` after its last fragment.
-    pub const fn new(timeout_us: u64) -> Self {
+    /// A reassembler whose `verifier` checks authenticated kinds.
+    pub const fn with_verifier(timeout_us: u64, verifier: V) -> Self {
         let () = Self::SLOTS_OK;
         Self {
+            verifier,
             slots: [Slot::EMPTY; SLOTS],
             timeout_us,
             counters: WireCounters {
@@ -466,6 +636,8 @@ impl<const SLOTS: usize> Reassembler<SLOTS> {
                 too_many_fragments: 0,
                 buffer_full: 0,
                 encode: 0,
+                unauthentic: 0,
+                no_freshness: 0,
             },
         }
     }
@@ -473,6 +645,16 @@ impl<const SLOTS: usize> Reassembler<SLOTS> {
     /// The counters of accepted frames and of every error kind.
     pub fn counters(&self) -> &WireCounters {
         &self.counters
+    }
+
+    /// The verifier.
+    pub fn verifier(&self) -> &V {
+        &self.verifier
+    }
+
+    /// The verifier, to change its state (a new freshness epoch).
+    pub fn verifier_mut(&mut self) -> &mut V {
+        &mut self.verifier
     }
 
     /// Messages currently being reassembled.
@@ -525,7 +707,9 @@ impl<const SLOTS: usize> Reassembler<SLOTS> {
     fn push_inner(&mut self, frame: &Frame, now_us: u64) -> Result<Option<Message>, WireError> {
         let kind = kind_of(frame)?;
         match framing(kind) {
-            Framing::Fixed(_) | Framing::Single => decode_single(frame),
+            Framing::Fixed(_) | Framing::Single => {
+                decode_single_verified(frame, &mut self.verifier)
+            }
             Framing::Fragmented(max) => self.fragment(kind, frame.data(), max, now_us),
         }
     }
@@ -546,7 +730,7 @@ impl<const SLOTS: usize> Reassembler<SLOTS> {
         if !last && data.len() != MAX_FD_LEN {
             return Err(WireError::BadLength);
         }
-        if last && data.len() < FRAGMENT_HEADER_LEN + CRC_LEN {
+        if last && data.len() < FRAGMENT_HEADER_LEN + stream_tail_len(kind) {
             return Err(WireError::BadLength);
         }
         let id = kind.id();
@@ -623,7 +807,7 @@ impl<const SLOTS: usize> Reassembler<SLOTS> {
             }
             return Ok(None);
         }
-        let r = finish(s, id, kind, body, data.len());
+        let r = finish(s, id, kind, body, data.len(), &mut self.verifier);
         s.state = if r.is_ok() {
             SlotState::Done
         } else {
@@ -640,20 +824,27 @@ fn finish(
     kind: MessageKind,
     body: &[u8],
     frame_len: usize,
+    verifier: &mut impl Verify,
 ) -> Result<Message, WireError> {
+    let tail_len = stream_tail_len(kind);
     let split = body
         .len()
-        .checked_sub(CRC_LEN)
+        .checked_sub(tail_len)
         .ok_or(WireError::BadLength)?;
-    let (tail, crc) = body.split_at_checked(split).ok_or(WireError::BadLength)?;
+    let (tail, check) = body.split_at_checked(split).ok_or(WireError::BadLength)?;
     s.append(tail)?;
     let stream = s.buf.get(..s.len).ok_or(WireError::BadLength)?;
-    let mut d = crc32c_digest();
-    d.update(&id.to_le_bytes());
-    d.update(stream);
-    let want = u32::from_le_bytes(crc.try_into().map_err(|_| WireError::BadLength)?);
-    if d.finalize() != want {
-        return Err(WireError::BadCrc);
+    if is_authenticated(kind) {
+        let trailer: &[u8; TRAILER_LEN] = check.try_into().map_err(|_| WireError::BadLength)?;
+        verifier.verify(id, stream, trailer)?;
+    } else {
+        let mut d = crc32c_digest();
+        d.update(&id.to_le_bytes());
+        d.update(stream);
+        let want = u32::from_le_bytes(check.try_into().map_err(|_| WireError::BadLength)?);
+        if d.finalize() != want {
+            return Err(WireError::BadCrc);
+        }
     }
     let (msg, used) = from_postcard(kind, stream)?;
     let padding = stream.get(used..).ok_or(WireError::BadLength)?;
@@ -662,17 +853,35 @@ fn finish(
     }
     // Minimal framing: as many fragments as the postcard bytes need, and the last one no
     // longer than the smallest FD length that holds it.
-    if fragments_for(used) != usize::from(s.count) {
+    if fragments_for(kind, used) != usize::from(s.count) {
         return Err(WireError::BadLength);
     }
     let in_last = used.saturating_sub(FRAGMENT_PAYLOAD * usize::from(s.count).saturating_sub(1));
-    if fd_padded_len(FRAGMENT_HEADER_LEN + in_last + CRC_LEN) != Some(frame_len) {
+    if fd_padded_len(FRAGMENT_HEADER_LEN + in_last + tail_len) != Some(frame_len) {
         return Err(WireError::BadLength);
     }
     validate(msg)
 }
 
-const _: () = assert!(fragments_for(VisionExpert::POSTCARD_MAX_SIZE) <= MAX_FRAGMENTS);
+const _: () = assert!(
+    fragments_for(MessageKind::VisionExpert, VisionExpert::POSTCARD_MAX_SIZE) <= MAX_FRAGMENTS
+);
+// Every authenticated single-frame kind still fits one frame with its trailer.
+const _: () = assert!(matches!(framing(MessageKind::TableChunk), Framing::Single));
+const _: () = assert!(matches!(framing(MessageKind::TableBegin), Framing::Single));
+const _: () = assert!(matches!(
+    framing(MessageKind::VisionRemove),
+    Framing::Single
+));
+const _: () = assert!(matches!(
+    framing(MessageKind::FreshnessSync),
+    Framing::Single
+));
+// An authenticated fixed layout plus its trailer is itself a valid FD length.
+const _: () = assert!(matches!(
+    fd_padded_len(layout::SYNC_LEN + TRAILER_LEN),
+    Some(n) if n == layout::SYNC_LEN + TRAILER_LEN
+));
 const _: () = assert!(matches!(
     framing(MessageKind::VisionExpert),
     Framing::Fragmented(_)

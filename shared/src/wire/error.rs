@@ -44,6 +44,13 @@ pub enum WireError {
     BufferFull,
     /// The message could not be serialised (sender side; a bug if it ever happens).
     Encode,
+    /// An authenticated frame ([`crate::wire::secoc`]) whose MAC does not verify at the
+    /// reconstructed freshness value: forged, replayed, from before a restart, corrupted,
+    /// or no key provisioned.
+    Unauthentic,
+    /// Sender side: the receiver's freshness (boot, epoch) is not known yet, so the frame
+    /// cannot be signed.
+    NoFreshness,
 }
 
 impl fmt::Display for WireError {
@@ -63,6 +70,10 @@ impl fmt::Display for WireError {
             WireError::TooManyFragments => "too many fragments",
             WireError::BufferFull => "reassembly buffer full",
             WireError::Encode => "encode failure",
+            WireError::Unauthentic => {
+                "authentication failed (MAC mismatch: forged, replayed or stale)"
+            }
+            WireError::NoFreshness => "no freshness value for the receiver yet (no Status heard)",
         })
     }
 }
@@ -92,6 +103,10 @@ pub struct WireCounters {
     pub too_many_fragments: u32,
     pub buffer_full: u32,
     pub encode: u32,
+    #[serde(default)]
+    pub unauthentic: u32,
+    #[serde(default)]
+    pub no_freshness: u32,
 }
 
 impl WireCounters {
@@ -111,6 +126,8 @@ impl WireCounters {
             WireError::TooManyFragments => &mut self.too_many_fragments,
             WireError::BufferFull => &mut self.buffer_full,
             WireError::Encode => &mut self.encode,
+            WireError::Unauthentic => &mut self.unauthentic,
+            WireError::NoFreshness => &mut self.no_freshness,
         }
     }
 
@@ -143,6 +160,8 @@ impl WireCounters {
             self.too_many_fragments,
             self.buffer_full,
             self.encode,
+            self.unauthentic,
+            self.no_freshness,
         ]
         .iter()
         .fold(0u32, |a, &b| a.wrapping_add(b))
@@ -170,6 +189,8 @@ mod tests {
             WireError::TooManyFragments,
             WireError::BufferFull,
             WireError::Encode,
+            WireError::Unauthentic,
+            WireError::NoFreshness,
         ];
         let mut c = WireCounters::default();
         for (i, e) in all.iter().enumerate() {
@@ -180,6 +201,6 @@ mod tests {
         for (i, e) in all.iter().enumerate() {
             assert_eq!(c.count(*e), i as u32 + 1, "{e}");
         }
-        assert_eq!(c.errors(), (1..=14).sum::<u32>());
+        assert_eq!(c.errors(), (1..=16).sum::<u32>());
     }
 }

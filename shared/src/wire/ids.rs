@@ -146,6 +146,9 @@ pub const TABLE_BEGIN: u16 = 0x400;
 pub const TABLE_CHUNK: u16 = 0x401;
 /// End of a table upload, host → controller.
 pub const TABLE_COMMIT: u16 = 0x402;
+/// Freshness resynchronisation request, host → controller (authenticated, `docs/security.md`):
+/// the controller starts a new freshness epoch.
+pub const FRESHNESS_SYNC: u16 = 0x404;
 /// Table accepted, controller → host.
 pub const TABLE_ACK: u16 = 0x410;
 /// Table rejected, controller → host.
@@ -194,6 +197,7 @@ macro_rules! message_table {
             TableCommit = TABLE_COMMIT => NodeRole::Host, postcard;
             TableAck = TABLE_ACK => NodeRole::Controller, postcard;
             TableNack = TABLE_NACK => NodeRole::Controller, postcard;
+            FreshnessSync = FRESHNESS_SYNC => NodeRole::Host, postcard;
         }
     };
 }
@@ -344,7 +348,7 @@ mod tests {
     #[test]
     fn unassigned_ids_are_none() {
         for id in [
-            0x000, 0x00F, 0x022, 0x032, 0x104, 0x205, 0x301, 0x403, 0x7FF,
+            0x000, 0x00F, 0x022, 0x032, 0x104, 0x205, 0x301, 0x403, 0x405, 0x7FF,
         ] {
             assert_eq!(MessageKind::from_id(id), None, "{id:#x}");
         }

@@ -25,9 +25,9 @@ use super::messages::{JointState, Message, NodeState, Status, Sync, TorqueComman
 /// Bytes of the end-to-end CRC-16 that ends every fixed layout.
 pub const E2E_CRC_LEN: usize = 2;
 
-/// Frame length of [`Sync`]: 12 bytes of fields, the CRC, 2 bytes of zero padding (16 is the
-/// next valid CAN FD length).
-pub const SYNC_LEN: usize = 16;
+/// Layout length of [`Sync`]: 12 bytes of fields, the CRC, 1 byte of zero padding; the
+/// authenticator trailer ([`super::secoc`]) follows, and 15 + 5 = 20 is a valid CAN FD length.
+pub const SYNC_LEN: usize = 15;
 /// Offset of the CRC in [`Sync`].
 pub const SYNC_CRC_AT: usize = 12;
 /// Frame length of [`JointState`] (62 bytes of fields, the CRC).
@@ -38,10 +38,11 @@ pub const JOINT_STATE_CRC_AT: usize = 62;
 pub const TORQUE_LEN: usize = 20;
 /// Offset of the CRC in [`TorqueCommand`].
 pub const TORQUE_CRC_AT: usize = 18;
-/// Frame length of [`Status`] (29 bytes of fields, the CRC, one byte of padding).
-pub const STATUS_LEN: usize = 32;
+/// Frame length of [`Status`] (35 bytes of fields, the CRC, 11 bytes of padding up to the FD
+/// length 48).
+pub const STATUS_LEN: usize = 48;
 /// Offset of the CRC in [`Status`].
-pub const STATUS_CRC_AT: usize = 29;
+pub const STATUS_CRC_AT: usize = 35;
 
 /// Offset of `tick` in every cyclic layout (u32, except u16 in [`TorqueCommand`]).
 pub const TICK_AT: usize = 0;
@@ -70,6 +71,8 @@ pub const STATUS_CONFIG_AT: usize = 20;
 /// Offset of `boot` (u32) in [`Status`]; `safe_reasons` (u16) and `heartbeat_lost` (u8)
 /// follow at +4 and +6.
 pub const STATUS_BOOT_AT: usize = 22;
+/// Offset of `epoch` (u32) in [`Status`]; `key_check` (u16) follows at +4.
+pub const STATUS_EPOCH_AT: usize = 29;
 
 /// Torque resolution on the wire: one LSB of a [`TorqueCommand`] torque is 0.01 N·m.
 pub const TAU_LSB_NM: f32 = 0.01;
@@ -347,6 +350,8 @@ pub fn emit(msg: &Message, buf: &mut [u8]) -> Result<Option<usize>, WireError> {
             w.put(&m.boot.to_le_bytes())?;
             w.put(&m.safe_reasons.to_le_bytes())?;
             w.put(&[m.heartbeat_lost])?;
+            w.put(&m.epoch.to_le_bytes())?;
+            w.put(&m.key_check.to_le_bytes())?;
         }
         _ => return Ok(None),
     }
@@ -446,6 +451,8 @@ pub fn parse(kind: MessageKind, payload: &[u8]) -> Result<Message, WireError> {
                 boot: r.u32()?,
                 safe_reasons: r.u16()?,
                 heartbeat_lost: r.u8()?,
+                epoch: r.u32()?,
+                key_check: r.u16()?,
             })
         }
         _ => return Err(WireError::UnknownId),
@@ -467,8 +474,9 @@ const _: () = assert!(JOINT_STATE_CRC_AT + E2E_CRC_LEN == JOINT_STATE_LEN);
 const _: () = assert!(TAU_AT + 2 * JOINTS == TORQUE_CRC_AT);
 const _: () = assert!(TORQUE_CRC_AT + E2E_CRC_LEN == TORQUE_LEN);
 const _: () = assert!(STATUS_CONFIG_AT + 2 == STATUS_BOOT_AT);
-const _: () = assert!(STATUS_BOOT_AT + 4 + 2 + 1 == STATUS_CRC_AT);
-const _: () = assert!(STATUS_CRC_AT + E2E_CRC_LEN + 1 == STATUS_LEN);
+const _: () = assert!(STATUS_BOOT_AT + 4 + 2 + 1 == STATUS_EPOCH_AT);
+const _: () = assert!(STATUS_EPOCH_AT + 4 + 2 == STATUS_CRC_AT);
+const _: () = assert!(STATUS_CRC_AT + E2E_CRC_LEN + 11 == STATUS_LEN);
 
 #[cfg(test)]
 mod tests {
@@ -485,19 +493,19 @@ mod tests {
             time_us: 0x0C0B_0A09_0807_0605,
         });
         let mut buf = [0xEEu8; 64];
-        assert_eq!(emit(&m, &mut buf), Ok(Some(16)));
+        assert_eq!(emit(&m, &mut buf), Ok(Some(15)));
         assert_eq!(&buf[..12], &[1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12]);
         assert_eq!(buf[12..14], crc_of(0x010, &buf, 12));
         assert_eq!(
-            &buf[14..17],
-            &[0, 0, 0xEE],
-            "zero padding, nothing past 16 bytes"
+            &buf[14..16],
+            &[0, 0xEE],
+            "zero padding, nothing past 15 bytes (the codec adds the trailer)"
         );
-        assert_eq!(parse(MessageKind::Sync, &buf[..16]), Ok(m));
+        assert_eq!(parse(MessageKind::Sync, &buf[..15]), Ok(m));
         // Non-zero padding after the CRC.
-        buf[15] = 1;
+        buf[14] = 1;
         assert_eq!(
-            parse(MessageKind::Sync, &buf[..16]),
+            parse(MessageKind::Sync, &buf[..15]),
             Err(WireError::TrailingBytes)
         );
     }
@@ -590,16 +598,20 @@ mod tests {
             boot: 0x0403_0201,
             safe_reasons: 0x0605,
             heartbeat_lost: 0x07,
+            epoch: 0x0B0A_0908,
+            key_check: 0x0D0C,
         });
-        let mut buf = [0xEEu8; 32];
-        assert_eq!(emit(&m, &mut buf), Ok(Some(32)));
+        let mut buf = [0xEEu8; 48];
+        assert_eq!(emit(&m, &mut buf), Ok(Some(48)));
         assert_eq!(&buf[..8], &[7, 0, 0, 0, 4, 2, 2, 1]);
         assert_eq!(
             &buf[STATUS_CONFIG_AT..STATUS_CRC_AT],
-            &[0x0B, 0x0A, 1, 2, 3, 4, 5, 6, 7]
+            &[
+                0x0B, 0x0A, 1, 2, 3, 4, 5, 6, 7, 8, 9, 0x0A, 0x0B, 0x0C, 0x0D
+            ]
         );
-        assert_eq!(buf[29..31], crc_of(0x204, &buf, 29));
-        assert_eq!(buf[31], 0);
+        assert_eq!(buf[35..37], crc_of(0x204, &buf, 35));
+        assert!(buf[37..].iter().all(|&b| b == 0));
         assert_eq!(parse(MessageKind::Status(NodeRole::Host), &buf), Ok(m));
     }
 

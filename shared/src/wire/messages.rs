@@ -30,8 +30,9 @@ use super::ids::{Arm, JOINTS, MessageKind, NodeRole, message_table};
 pub const COV_UPPER_LEN: usize = 21;
 /// Number of entries of the row-major upper triangle of a 3×3 matrix.
 pub const COV3_UPPER_LEN: usize = 6;
-/// Bytes of table data in one [`TableChunk`].
-pub const TABLE_CHUNK_LEN: usize = 56;
+/// Bytes of table data in one [`TableChunk`]: a chunk's postcard bytes (≤ 7 + 52) and the
+/// authenticator trailer (5) fill one 64-byte CAN FD frame.
+pub const TABLE_CHUNK_LEN: usize = 52;
 /// Number of guide tables (seed 001's library of guides), indices `0..MAX_GUIDES`.
 pub const MAX_GUIDES: u8 = 8;
 
@@ -296,6 +297,12 @@ pub struct Status {
     pub safe_reasons: u16,
     /// Bit `n`: the heartbeat ([`Status`]) of node `n` ([`NodeRole`] index) timed out.
     pub heartbeat_lost: u8,
+    /// The node's freshness epoch within this boot ([`crate::wire::secoc`]; 0 for a node that
+    /// verifies nothing): senders sign for `(boot, epoch)`.
+    pub epoch: u32,
+    /// Check value of the node's key ([`crate::wire::secoc::Key::check`]; 0: no key, or a
+    /// node that verifies nothing).
+    pub key_check: u16,
 }
 
 /// Controller telemetry, 100 Hz. Postcard, one frame.
@@ -405,6 +412,17 @@ pub struct VisionRemove {
     pub id: u16,
     /// Camera time of the decision, µs.
     pub stamp_us: u64,
+}
+
+/// Freshness resynchronisation request ([`crate::wire::secoc`]): a sender that restarted (or
+/// lost more frames than the 8-bit freshness window) asks the controller to start a new
+/// epoch. Authenticated with counter value 0 in the epoch it names, so it is valid once.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub struct FreshnessSync {
+    /// The controller's boot counter the request is for.
+    pub boot: u32,
+    /// The controller's current epoch (the one the request ends).
+    pub epoch: u32,
 }
 
 /// Removal of every vision expert.
@@ -563,7 +581,8 @@ impl Message {
             | Message::TableChunk(_)
             | Message::TableCommit(_)
             | Message::TableAck(_)
-            | Message::TableNack(_) => true,
+            | Message::TableNack(_)
+            | Message::FreshnessSync(_) => true,
         }
     }
 
@@ -592,6 +611,7 @@ const _: () = assert!(TableChunk::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TableCommit::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TableAck::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TableNack::POSTCARD_MAX_SIZE <= FD);
+const _: () = assert!(FreshnessSync::POSTCARD_MAX_SIZE <= FD);
 // The fixed-layout messages would also fit as postcard (host logs may store them so).
 const _: () = assert!(Sync::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(JointState::POSTCARD_MAX_SIZE <= FD);

@@ -12,6 +12,7 @@
 //! | [`codec`] | message ⇄ frames: single frames, fragmentation, the [`codec::Reassembler`] |
 //! | [`cov`] | covariances as row-major upper triangles (6×6 and 3×3) |
 //! | [`table`] | trajectory and guide tables: sample types and their byte encoding |
+//! | [`secoc`] | authenticated frames (AUTOSAR SecOC style): AES-128-CMAC, freshness, signer and verifier |
 //! | [`budget`] | CAN FD frame bit times and the per-bus load of the deployment (bus A, bus B) and of the lockstep simulation |
 //!
 //! The full specification, with byte offsets, rates and the bus budget, is
@@ -45,6 +46,7 @@ mod error;
 pub mod ids;
 pub mod layout;
 pub mod messages;
+pub mod secoc;
 pub mod table;
 
 pub use checksum::{crc16, crc32c, crc32c_digest, e2e_crc16};
