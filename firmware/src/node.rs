@@ -17,7 +17,18 @@
 //! | `TableBegin/Chunk/Commit` | upload into the receiver's buffer; on a valid commit the decoded table or configuration replaces the active one between two ticks (double buffering: a partial or corrupt upload never touches what is in use); `TableAck` / `TableNack` answer. One upload at a time: a `TableBegin` of another table or version while one is in progress is nacked `Busy`; an upload idle for [`UPLOAD_TIMEOUT_US`] is abandoned. Versions must increase per table (`StaleVersion`); the same version and bytes again is acknowledged without a second swap (a resend after a lost ack). A configuration outside the compiled envelope is nacked `OutsideEnvelope` |
 //! | `TableKind::Guide(i)` upload | `i < MAX_GUIDES`: a valid guide table ([`GuideTable::from_samples`]: ≥ 2 samples, finite, phases non-decreasing in [0, 1], SPD covariances) replaces guide `i` (its phase restarts at the end effector's projection); a **zero-sample table removes guide `i`** (its force fades out); anything else is nacked `DecodeFailed` and the old guide stays |
 //! | `Sync` | remembered; the lockstep loop ticks on it |
+//! | `FreshnessSync` | (verified like every authenticated kind) a new freshness epoch: all counters restart, a `Status` announces it at once |
 //! | anything malformed | counted in [`Node::wire_counters`], otherwise ignored |
+//!
+//! **Authenticated commands.** SYNC, the vision frames, the table uploads and `FreshnessSync`
+//! are acted on only when their AES-128-CMAC verifies with the node's key at a fresh freshness
+//! value ([`shared::wire::secoc`], `docs/security.md`); anything else of those kinds is
+//! dropped before it is parsed and counted by reason ([`Node::auth_counters`]). The freshness
+//! value starts with the node's boot counter and epoch, announced in every `Status` (and by
+//! [`Node::idle`] while no tick runs), so frames captured before a restart or a resync never
+//! verify again. A node without a key rejects all of them and stays unconfigured. The
+//! node starts a new epoch itself when its bus recovers from a fault (more frames than the
+//! 8-bit freshness window may have been lost).
 //!
 //! **Safe until configured.** After boot the node holds its safe state (joint damping only,
 //! `SAFE_STOP`, Status `NOT_CONFIGURED`) until a configuration (and, where it enables the
@@ -38,6 +49,7 @@ use shared::wire::codec::{Encoder, Reassembler};
 use shared::wire::messages::{
     self, Message, NackReason, NodeState, TableKind, TableNack, fixture_flags, status_flags,
 };
+use shared::wire::secoc::{AuthCounters, Freshness, Key, Verifier};
 use shared::wire::table::{self, TableReceiver};
 use shared::wire::{Arm, NodeRole, WireCounters};
 
@@ -83,6 +95,10 @@ const TX_ERROR_PASSIVE: u32 = 128;
 
 /// Nodes whose heartbeat can be consumed (`NodeRole` indices 0..5).
 const NODES: usize = 5;
+/// While no tick runs (lockstep before the first SYNC, a stalled loop), the loop should call
+/// [`Node::announce`] this often (µs, its own clock), so senders learn the freshness to sign
+/// for.
+pub const ANNOUNCE_PERIOD_US: u64 = 100_000;
 
 /// Version and CRC of the table in use, per table: versions must increase.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
@@ -115,7 +131,8 @@ pub use shared::counters::NodeCounters;
 /// The controller node.
 pub struct Node {
     controller: Controller,
-    reasm: Reassembler<4>,
+    reasm: Reassembler<4, Verifier>,
+    announce: bool,
     encoder: Encoder,
     upload: TableReceiver<UPLOAD_CAPACITY>,
     upload_kind: Option<TableKind>,
@@ -152,16 +169,28 @@ pub struct Node {
 
 impl Node {
     /// A node around `controller`, sending status and telemetry every `status_divider` ticks,
-    /// boot counter 0 ([`Node::with_boot`]). It holds its safe state until configured.
-    pub fn new(controller: Controller, status_divider: u32) -> Self {
-        Self::with_boot(controller, status_divider, 0)
+    /// boot counter 0 ([`Node::with_boot`]), verifying commands with `key` (`None`: no key
+    /// provisioned — every authenticated frame is rejected). It holds its safe state until
+    /// configured.
+    pub fn new(controller: Controller, status_divider: u32, key: Option<&Key>) -> Self {
+        Self::with_boot(controller, status_divider, 0, key)
     }
 
-    /// [`Node::new`] with the target's boot counter `boot` (announced in every `Status`).
-    pub fn with_boot(controller: Controller, status_divider: u32, boot: u32) -> Self {
+    /// [`Node::new`] with the target's boot counter `boot` (announced in every `Status` and
+    /// part of every freshness value: it must differ from one power-up to the next).
+    pub fn with_boot(
+        controller: Controller,
+        status_divider: u32,
+        boot: u32,
+        key: Option<&Key>,
+    ) -> Self {
         Self {
             controller,
-            reasm: Reassembler::default(),
+            reasm: Reassembler::with_verifier(
+                shared::wire::codec::DEFAULT_TIMEOUT_US,
+                Verifier::new(key, boot),
+            ),
+            announce: true,
             encoder: Encoder::new(),
             upload: TableReceiver::new(),
             upload_kind: None,
@@ -267,6 +296,42 @@ impl Node {
         self.reasm.counters()
     }
 
+    /// The authentication counters: accepted frames and rejections by reason and data id.
+    pub fn auth_counters(&self) -> &AuthCounters {
+        self.reasm.verifier().counters()
+    }
+
+    /// The freshness (boot, epoch) senders must sign for.
+    pub fn freshness(&self) -> Freshness {
+        self.reasm.verifier().freshness()
+    }
+
+    /// Starts a new freshness epoch (announced by the next [`Node::idle`] or tick).
+    fn new_epoch(&mut self) {
+        self.reasm.verifier_mut().new_epoch();
+        // Experts staged under the old epoch were authentic; a camera frame split across the
+        // change is incomplete and dropped by its FrameEnd as usual.
+        self.announce = true;
+    }
+
+    /// Between ticks: sends a `Status` if the freshness changed (boot, resync, a new epoch)
+    /// since the last one. Call it from the loop whenever it waits for frames; a tick does the
+    /// same.
+    pub fn idle(&mut self, out: &mut impl FnMut(&Frame)) {
+        if self.announce {
+            self.announce(out);
+        }
+    }
+
+    /// Sends a `Status` now: in lockstep no tick runs before the first authenticated SYNC,
+    /// and a sender needs the freshness (boot, epoch) to sign one, so the loop announces the
+    /// node every [`ANNOUNCE_PERIOD_US`] while no tick runs.
+    pub fn announce(&mut self, out: &mut impl FnMut(&Frame)) {
+        self.announce = false;
+        let st = self.status(&self.last.clone());
+        self.send(&Message::Status(st), out);
+    }
+
     /// The node's own counters.
     pub fn counters(&self) -> &NodeCounters {
         &self.counters
@@ -293,7 +358,11 @@ impl Node {
         if self.bus_faulty && !faulty {
             self.bus_fault_hold = FAULT_HOLD_TICKS;
         }
+        let was = self.bus_faulty;
         self.bus_faulty = faulty || self.tx_error_score >= TX_ERROR_PASSIVE;
+        if was && !self.bus_faulty {
+            self.new_epoch();
+        }
     }
 
     /// Records a frame the target could not send (a full queue, an interface that is down).
@@ -354,6 +423,7 @@ impl Node {
             // through `set_bus_health`, which sets the fault again if it persists).
             self.bus_faulty = false;
             self.bus_fault_hold = FAULT_HOLD_TICKS;
+            self.new_epoch();
         }
     }
 
@@ -579,6 +649,12 @@ impl Node {
                 self.commit(&c, out);
                 Event::None
             }
+            Message::FreshnessSync(_) => {
+                // The verifier accepted it only for this boot and epoch and has started the
+                // next epoch; announce it at once so the senders can sign again.
+                self.announce(out);
+                Event::None
+            }
             _ => {
                 self.counters.ignored = self.counters.ignored.saturating_add(1);
                 Event::None
@@ -749,7 +825,8 @@ impl Node {
             });
             self.send(&m, out);
         }
-        if self.tick.is_multiple_of(self.status_divider) {
+        if self.tick.is_multiple_of(self.status_divider) || self.announce {
+            self.announce = false;
             let status = self.status(&outputs);
             self.send(&Message::Status(status), out);
             let tel = self.telemetry(&outputs);
@@ -829,6 +906,10 @@ impl Node {
         if errors > 0 {
             f |= status_flags::BUS_ERRORS;
         }
+        let verifier = self.reasm.verifier();
+        if !verifier.is_keyed() {
+            f |= status_flags::NO_KEY;
+        }
         messages::Status {
             node: NodeRole::Controller,
             tick: self.tick,
@@ -848,6 +929,8 @@ impl Node {
                 0
             },
             heartbeat_lost: self.heartbeat_lost,
+            epoch: verifier.freshness().epoch,
+            key_check: verifier.key_check(),
         }
     }
 

@@ -158,11 +158,14 @@ fn node_completes_a_tick_on_the_remote_state_alone_in_comanipulation() {
 
     for comanipulation in [true, false] {
         let m = ArmModel::lwr4();
+        let key = shared::wire::secoc::Key::new([9; 16]).unwrap();
         let mut node = Node::new(
             Controller::with_envelope(cfg(comanipulation), m, m, Envelope::UNBOUNDED).unwrap(),
             1,
+            Some(&key),
         );
-        let mut enc = Encoder::new();
+        let mut enc = Encoder::with_signer(shared::wire::secoc::Signer::new(&key));
+        enc.signer_mut().observe(node.freshness());
         let mut frames = Vec::new();
         // The SYNC of tick 7 makes a state of tick 7 fresh (lockstep).
         for msg in [

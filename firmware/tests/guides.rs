@@ -473,7 +473,7 @@ fn config_validation_covers_the_guide_parameters() {
 
 struct Bus {
     node: Node,
-    enc: Encoder,
+    enc: Encoder<shared::wire::secoc::Signer>,
     rx: Reassembler<4>,
     now: u64,
     ticks: u32,
@@ -482,11 +482,14 @@ struct Bus {
 
 impl Bus {
     fn new(c: Config) -> Self {
-        let mut node = Node::new(controller(c), 1);
+        let key = shared::wire::secoc::Key::new([5; 16]).unwrap();
+        let mut node = Node::new(controller(c), 1, Some(&key));
         node.configure(c).unwrap();
+        let mut enc = Encoder::with_signer(shared::wire::secoc::Signer::new(&key));
+        enc.signer_mut().observe(node.freshness());
         Self {
             node,
-            enc: Encoder::new(),
+            enc,
             rx: Reassembler::default(),
             now: 0,
             ticks: 0,

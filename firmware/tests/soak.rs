@@ -21,7 +21,7 @@ mod common;
 
 use std::collections::{HashMap, VecDeque};
 
-use common::{Q0, config_bytes, vision_cfg, x0};
+use common::{Q0, config_bytes, test_key, vision_cfg, x0};
 use firmware::controller::flags;
 use firmware::node::Node;
 use firmware::{Config, Controller, Mode};
@@ -75,7 +75,12 @@ fn q_of(k: u32) -> [f32; 7] {
 fn the_node_stays_safe_and_fresh_on_a_faulty_bus() {
     let n_ticks = ticks();
     let m = ArmModel::lwr4();
-    let mut node = Node::with_boot(Controller::new(Config::default(), m, m).unwrap(), 10, 1);
+    let mut node = Node::with_boot(
+        Controller::new(Config::default(), m, m).unwrap(),
+        10,
+        1,
+        Some(&test_key()),
+    );
     let mut fc = FaultConfig::none(2026);
     fc.rx.drop = p(0.05);
     fc.rx.corrupt = p(0.01);
@@ -86,7 +91,7 @@ fn the_node_stays_safe_and_fresh_on_a_faulty_bus() {
     fc.rx.delay_by = Delay::Time { min: 1, max: 5000 };
     fc.tx.drop = p(0.05);
     let mut bus: FaultInjector<Wire, 64> = FaultInjector::new(Wire::default(), fc).unwrap();
-    let mut enc = Encoder::new();
+    let mut enc = Encoder::with_signer(shared::wire::secoc::Signer::new(&test_key()));
     let mut host_rx = Reassembler::<4>::default();
 
     let model = ArmModel::<f32>::lwr4();
@@ -159,8 +164,11 @@ fn the_node_stays_safe_and_fresh_on_a_faulty_bus() {
             to_node.extend(table::upload(TableKind::Config, *v, &config_bytes(c)).unwrap());
         }
         for msg in &to_node {
-            enc.encode(msg, &mut |f: Frame| bus.inner_mut().to_node.push_back(f))
-                .unwrap();
+            // Nothing can be signed before the node's first Status arrives.
+            match enc.encode(msg, &mut |f: Frame| bus.inner_mut().to_node.push_back(f)) {
+                Ok(_) | Err(shared::wire::WireError::NoFreshness) => {}
+                Err(e) => panic!("encoding {msg:?}: {e}"),
+            }
         }
 
         // The node's period: everything due, then the tick.
@@ -174,7 +182,15 @@ fn the_node_stays_safe_and_fresh_on_a_faulty_bus() {
             let _ = bus.send(f);
         }
         while let Some(f) = bus.inner_mut().from_node.pop_front() {
-            if let Ok(Some(Message::TableAck(a))) = host_rx.push(&f, now)
+            let got = host_rx.push(&f, now);
+            // The host signs for the freshness the node announces (over the faulty bus).
+            if let Ok(Some(Message::Status(st))) = &got {
+                enc.signer_mut().observe(shared::wire::secoc::Freshness {
+                    boot: st.boot,
+                    epoch: st.epoch,
+                });
+            }
+            if let Ok(Some(Message::TableAck(a))) = got
                 && let Some((v, c, started, _)) = upload
                 && a.version == v
             {

@@ -74,3 +74,17 @@ pub fn test_bus(tag: &str) -> BusSpec {
         )),
     }
 }
+
+/// A fresh key for one test's firmware, written to `dir/vf.key` (mode 600; a key file left
+/// there by an earlier run of the same test is replaced): the key the test's peer signs with,
+/// and the argument that hands it to the firmware.
+///
+/// # Panics
+/// When the file cannot be written: the test cannot run without it.
+pub fn test_key(dir: &Path) -> (shared::wire::secoc::Key, shared_host::harness::KeyArg) {
+    let _ = std::fs::remove_file(dir.join("vf.key"));
+    match shared_host::harness::fresh_key(dir) {
+        Ok(k) => k,
+        Err(e) => panic!("test key: {e}"),
+    }
+}

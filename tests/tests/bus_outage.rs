@@ -20,14 +20,19 @@ fn firmware_rides_out_a_bus_that_goes_down() {
     let dir = std::env::temp_dir().join(format!("vf-outage-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let log = dir.join("firmware.log");
-    let mut args = FirmwareArgs::new(BusSpec::Userspace(name.clone()), LoopMode::Realtime);
+    let (key, key_arg) = tests::test_key(&dir);
+    let mut args = FirmwareArgs::new(
+        BusSpec::Userspace(name.clone()),
+        LoopMode::Realtime,
+        key_arg,
+    );
     args.duration_s = Some(2.0);
     // Far shorter than the outage: only the bus being down may keep the process alive.
     args.idle_timeout_s = Some(0.3);
     args.timing_out = Some(dir.join("timing.json"));
     let mut fw =
         FirmwareProcess::spawn(&firmware_binary(), &args, &Output::File(log.clone())).unwrap();
-    let mut peer = Peer::new(UserspaceBus::join(&name).unwrap());
+    let mut peer = Peer::with_key(UserspaceBus::join(&name).unwrap(), &key);
     assert!(
         peer.bus_mut()
             .wait_for_peers(1, Duration::from_secs(10))

@@ -131,7 +131,16 @@ fn replay_fault_run(ticks: u32, x0: &[f32; 7]) -> Replay {
     let mut cfg = FaultConfig::none(7);
     cfg.tx = fault_run_faults();
     let mut tx = FaultInjector::<_, 16>::new(hub.attach().unwrap(), cfg).unwrap();
-    let (mut enc, mut dec) = (Encoder::new(), Reassembler::<4>::default());
+    // Signed and verified as between the simulator and the firmware (any key and boot: the
+    // injector's draws do not depend on the bytes).
+    use shared::wire::secoc::{Freshness, Key, Signer, Verifier};
+    let key = Key::new([0x5A; 16]).unwrap();
+    let mut enc = Encoder::with_signer(Signer::new(&key));
+    enc.signer_mut().observe(Freshness { boot: 1, epoch: 0 });
+    let mut dec = Reassembler::<4, Verifier>::with_verifier(
+        shared::wire::codec::DEFAULT_TIMEOUT_US,
+        Verifier::new(Some(&key), 1),
+    );
     let mut rep = Replay::default();
     for k in 1..=ticks {
         let now_us = u64::from(k) * 1000;
@@ -273,7 +282,8 @@ fn run_with(ticks: u32, faults: Option<DirectionFaults>, malformed_rounds: usize
     let dir = std::env::temp_dir().join(format!("vf-lockstep-{}-{}", std::process::id(), ticks));
     std::fs::create_dir_all(&dir).unwrap();
     let timing = dir.join("timing.json");
-    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Lockstep);
+    let (key, key_arg) = tests::test_key(&dir);
+    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Lockstep, key_arg);
     args.idle_timeout_s = Some(10.0);
     args.timing_out = Some(timing);
     let mut fw = FirmwareProcess::spawn(&firmware_binary(), &args, &Output::Inherit).unwrap();
@@ -285,7 +295,9 @@ fn run_with(ticks: u32, faults: Option<DirectionFaults>, malformed_rounds: usize
         std::thread::sleep(Duration::from_millis(500)); // let the firmware open its socket
     }
     let inj = FaultInjector::<_, 16>::new(bus, FaultConfig::none(7)).unwrap();
-    let mut peer = Peer::new(Polling(inj));
+    let mut peer = Peer::with_key(Polling(inj), &key);
+    peer.await_controller(Duration::from_secs(10))
+        .expect("the firmware announces itself");
 
     // Uploads (before any fault is switched on): configuration, then the trajectory table.
     let model = ArmModel::<f32>::lwr4();
@@ -470,11 +482,10 @@ fn malformed_frames_are_rejected_counted_and_the_run_goes_on() {
 }
 
 /// Where each corruption of the fault run ends up, without the firmware: every corrupted
-/// SYNC or joint state is rejected by its end-to-end CRC-16 (or the zero-padding rule), every
-/// vision expert with a corrupted fragment is rejected by its CRC-32C, and the only
-/// corruptions the wire decoder lets through are of `VisionFrameEnd`, a postcard single frame
-/// without an end-to-end check — each decodes with a count or stamp that no longer matches
-/// its experts, so the node drops that camera frame (`vision_frames_dropped`) instead.
+/// joint state is rejected by its end-to-end CRC-16, every corrupted SYNC by its CRC-16 or
+/// its MAC, every vision expert with a corrupted fragment and every corrupted
+/// `VisionFrameEnd` by its MAC (`docs/security.md`): since the authentication, no corruption
+/// of the fault run gets through the wire decoder.
 #[test]
 fn the_fault_run_replayed_every_corruption_is_caught() {
     let model = ArmModel::<f32>::lwr4();
@@ -482,7 +493,8 @@ fn the_fault_run_replayed_every_corruption_is_caught() {
     println!("faults replayed: {r:?}");
     assert_eq!(r.fixed.0, r.fixed.1, "a corrupted fixed frame was accepted");
     assert_eq!(r.expert.2, 0, "a corrupted vision expert was accepted");
-    assert_eq!(r.frame_end.0, r.frame_end.1 + r.frame_end.2);
+    assert_eq!(r.frame_end.2, 0, "a corrupted frame end was accepted");
+    assert_eq!(r.frame_end.0, r.frame_end.1);
     assert_eq!(r.corrupted, r.fixed.0 + r.expert.0 + r.frame_end.0);
     assert!(r.fixed.0 > 300 && r.expert.0 > 10, "{r:?}");
 }

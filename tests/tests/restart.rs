@@ -197,7 +197,8 @@ impl Drop for Sim {
 }
 
 fn start_firmware(bin: &Path, bus: &BusSpec, out: &Path, n: u32) -> FirmwareProcess {
-    let mut args = FirmwareArgs::new(bus.clone(), LoopMode::Lockstep);
+    let key = shared_host::harness::KeyArg::File(out.join("vf.key"));
+    let mut args = FirmwareArgs::new(bus.clone(), LoopMode::Lockstep, key);
     // Generous: the simulator spends seconds learning the table before its first frame.
     args.idle_timeout_s = Some(120.0);
     args.timing_out = Some(out.join(format!("timing-{n}.json")));
@@ -228,6 +229,8 @@ fn the_simulator_survives_twenty_firmware_restarts() {
     eprintln!("seed {seed:#x}, bus {name}, output in {}", out.display());
 
     let started = Instant::now();
+    // One key for the simulator and every restart of the firmware.
+    let _ = tests::test_key(&out);
     let mut observer = Observer::join(&bus);
     let mut fw = start_firmware(&fw_bin, &bus, &out, 0);
     let file = |f: &str| std::fs::File::create(out.join(f)).expect("host-sim output file");
@@ -237,6 +240,8 @@ fn the_simulator_survives_twenty_firmware_restarts() {
             "--connect",
             "--bus",
             &name,
+            "--key",
+            &out.join("vf.key").to_string_lossy(),
             "--fixtures",
             "multimodal",
         ])
@@ -320,11 +325,14 @@ fn the_simulator_survives_twenty_firmware_restarts() {
         "ticks with a fixture on while NOT_CONFIGURED (first at tick {})",
         r["first_unconfigured_fixture_tick"]
     );
-    // The check above saw the unconfigured periods: each restart showed at least one.
-    let unconfigured = field(&r, "unconfigured_ticks");
-    assert!(
-        unconfigured >= u64::from(RESTARTS),
-        "only {unconfigured} unconfigured ticks paired with their telemetry"
+    // Since SYNC is authenticated, a restarted firmware runs no tick before the simulator has
+    // heard its new boot counter (the SYNCs in flight are signed for the old one and fail its
+    // MAC check), and the simulator re-uploads as soon as it hears it: unconfigured ticks are
+    // rare now (the check above holds for those there are), and the restarts were seen by
+    // their announcements (`restarts` above).
+    eprintln!(
+        "unconfigured ticks paired with telemetry: {}",
+        field(&r, "unconfigured_ticks")
     );
     // The fixtures did run while configured, so "no fixture while unconfigured" is not a
     // trial without fixtures.

@@ -54,7 +54,8 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
     let mut bus = spec.open().unwrap();
     let dir = std::env::temp_dir().join(format!("vf-soak-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Lockstep);
+    let (key, key_arg) = tests::test_key(&dir);
+    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Lockstep, key_arg);
     args.idle_timeout_s = Some(10.0);
     args.timing_out = Some(dir.join("timing.json"));
     args.trace = Some(dir.join("trace.csv"));
@@ -78,7 +79,9 @@ fn the_firmware_process_stays_fresh_and_counts_every_fault() {
     if matches!(spec, shared_host::any::BusSpec::SocketCan(_)) {
         std::thread::sleep(Duration::from_millis(500));
     }
-    let mut peer = Peer::new(shared_host::harness::Polling(bus));
+    let mut peer = Peer::with_key(shared_host::harness::Polling(bus), &key);
+    peer.await_controller(Duration::from_secs(10))
+        .expect("the firmware announces itself");
     let model = ArmModel::<f32>::lwr4();
     let x0 = model.fk(&Q0);
     let cfg = |k: f32| Config {

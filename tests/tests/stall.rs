@@ -33,7 +33,8 @@ fn a_stalled_loop_enters_the_safe_state_and_recovers() {
     let mut bus = spec.open().unwrap();
     let dir = std::env::temp_dir().join(format!("vf-stall-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
-    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Realtime);
+    let (key, key_arg) = tests::test_key(&dir);
+    let mut args = FirmwareArgs::new(spec.clone(), LoopMode::Realtime, key_arg);
     args.duration_s = Some(4.0);
     args.idle_timeout_s = Some(2.0);
     args.timing_out = Some(dir.join("timing.json"));
@@ -42,7 +43,9 @@ fn a_stalled_loop_enters_the_safe_state_and_recovers() {
     if matches!(spec, shared_host::any::BusSpec::SocketCan(_)) {
         std::thread::sleep(Duration::from_millis(500));
     }
-    let mut peer = Peer::new(Polling(bus));
+    let mut peer = Peer::with_key(Polling(bus), &key);
+    peer.await_controller(Duration::from_secs(10))
+        .expect("the firmware announces itself");
     let cfg = Config {
         enable: FixtureEnable::VISION,
         ..Config::default()

@@ -15,6 +15,10 @@
 //! its safe state ([`Node::shutdown`]: `SAFE_STOP` to both arms, a last `Status`) before the
 //! timing report is written (`--timing-out`).
 //!
+//! Commands (SYNC, vision, uploads) are authenticated (`docs/security.md`): `--key FILE`
+//! gives the shared AES key (a file only its owner can read); `--insecure-no-auth` runs with
+//! the public all-zero key instead and says so loudly. One of the two is required.
+//!
 //! The bus's health ([`CanBus::health`]: error-passive, bus-off, an interface that is down)
 //! goes to the node every period (realtime) or every millisecond of wall time (lockstep),
 //! and every send the bus refuses to [`Node::note_tx_error`]: the node, not this loop,
@@ -126,6 +130,27 @@ struct Args {
     /// the counter is the wall clock in milliseconds (new on every start, not persistent).
     #[arg(long)]
     boot_file: Option<PathBuf>,
+    /// The AES-128 key that authenticates commands: a file of 32 hex digits, mode 600
+    /// (`host-sim run` generates one per run for the firmware it starts).
+    #[arg(long, required_unless_present = "insecure_no_auth")]
+    key: Option<PathBuf>,
+    /// Accept commands signed with the public all-zero key: anyone on the bus can command the
+    /// robot. For bench tests of the transport only.
+    #[arg(long, conflicts_with = "key")]
+    insecure_no_auth: bool,
+}
+
+/// The key the node verifies with, from `--key` or `--insecure-no-auth`.
+fn load_key(a: &Args) -> anyhow::Result<shared::wire::secoc::Key> {
+    match &a.key {
+        Some(p) => Ok(shared_host::keyfile::load(p)?),
+        None => {
+            eprintln!(
+                "vf-firmware: !!! INSECURE: --insecure-no-auth — commands are not authenticated;                  anyone on this bus can command the robot !!!"
+            );
+            Ok(shared::wire::secoc::Key::INSECURE_PUBLIC)
+        }
+    }
 }
 
 /// Maps any bus error to `io::Error` so the stacked wrappers share one object type.
@@ -180,6 +205,10 @@ struct Loop {
     down_logged: bool,
     /// The node's time of its last input (µs), for the shutdown.
     now_us: u64,
+    /// Wall time of the last tick, ns.
+    last_tick_ns: u64,
+    /// Wall time of the last announcement while idle, ns.
+    last_announce_ns: u64,
 }
 
 impl Loop {
@@ -256,7 +285,22 @@ impl Loop {
         self.book(sent);
     }
 
+    /// Between frames: a pending announcement (a new freshness epoch), or — `force` — a
+    /// `Status` now (lockstep, while no tick runs).
+    fn idle(&mut self, force: bool) {
+        let mut sent = Sent::default();
+        let mut send = Self::send_all(&mut self.bus, &mut sent);
+        if force {
+            self.node.announce(&mut send);
+        } else {
+            self.node.idle(&mut send);
+        }
+        drop(send);
+        self.book(sent);
+    }
+
     fn tick(&mut self, now_us: u64) {
+        self.last_tick_ns = rt::now_ns();
         self.now_us = now_us;
         self.clock.set(now_us);
         let t0 = rt::now_ns();
@@ -342,6 +386,7 @@ fn run() -> anyhow::Result<()> {
     };
     let controller = Controller::new(cfg, ArmModel::lwr4(), ArmModel::lwr4())
         .map_err(|e| anyhow::anyhow!("controller configuration: {e}"))?;
+    let key = load_key(&a)?;
     let boot = boot::next(a.boot_file.as_deref())?;
     let clock = faults::Clock::default();
     let (bus, injected) = open_bus(&a, &spec, &clock)?;
@@ -371,7 +416,7 @@ fn run() -> anyhow::Result<()> {
         None => None,
     };
     let mut lp = Loop {
-        node: Node::with_boot(controller, a.status_divider, boot),
+        node: Node::with_boot(controller, a.status_divider, boot, Some(&key)),
         clock,
         bus,
         trace,
@@ -385,6 +430,8 @@ fn run() -> anyhow::Result<()> {
         health_logged: 0,
         down_logged: false,
         now_us: 0,
+        last_tick_ns: 0,
+        last_announce_ns: 0,
     };
     let started = rt::now_ns();
     let ended = match a.mode {
@@ -425,6 +472,8 @@ fn run() -> anyhow::Result<()> {
             config_version: lp.node.config_version(),
             boot: lp.node.boot(),
             safe_reasons: lp.node.safe_reasons(),
+            auth: *lp.node.auth_counters(),
+            epoch: lp.node.freshness().epoch,
         },
         controller: cc,
         injected: injected
@@ -505,12 +554,21 @@ fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
                 }
             }
             Ok(None) => {
-                if idle_ns > 0 && rt::now_ns() - last_rx > idle_ns {
+                let now = rt::now_ns();
+                if idle_ns > 0 && now - last_rx > idle_ns {
                     return Ok(format!(
                         "idle: no frame for {} s (peer gone)",
                         a.idle_timeout
                     ));
                 }
+                // No tick runs before the first authenticated SYNC: announce the node (its
+                // boot and freshness epoch) so the simulator can sign one.
+                let period = firmware::node::ANNOUNCE_PERIOD_US * 1000;
+                let quiet = now - lp.last_tick_ns.max(lp.last_announce_ns) >= period;
+                if quiet {
+                    lp.last_announce_ns = now;
+                }
+                lp.idle(quiet);
                 std::thread::sleep(Duration::from_micros(20));
             }
             Err(e) => {

@@ -13,6 +13,7 @@ use shared::wire::cov::pack6;
 use shared::wire::messages::{
     JointState, Message, Sync, TableKind, VisionExpert, VisionFrameEnd, joint_flags,
 };
+use shared::wire::secoc::{Key, Signer};
 use shared::wire::{Arm, table};
 
 /// A comfortable LWR4 pose.
@@ -20,10 +21,15 @@ pub const Q0: [f32; 7] = [0.0, 0.5, 0.0, -1.0, 0.0, 1.0, 0.0];
 /// Control period, µs.
 pub const PERIOD_US: u64 = 1000;
 
+/// The key the test nodes and their senders share.
+pub fn test_key() -> Key {
+    Key::new([0x42; 16]).unwrap()
+}
+
 /// The node under test and its bus.
 pub struct Rig {
     pub node: Node,
-    enc: Encoder,
+    enc: Encoder<Signer>,
     rx: Reassembler<4>,
     /// The simulator's tick (the next SYNC).
     pub k: u32,
@@ -83,10 +89,20 @@ impl Default for Rig {
 impl Rig {
     /// A fresh node (boot counter 3) with the compiled envelope.
     pub fn new() -> Self {
+        Self::with_boot(3)
+    }
+
+    /// A fresh node with boot counter `boot` (a restart is a new rig with another boot).
+    pub fn with_boot(boot: u32) -> Self {
         let m = ArmModel::lwr4();
         Self {
-            node: Node::with_boot(Controller::new(Config::default(), m, m).unwrap(), 1, 3),
-            enc: Encoder::new(),
+            node: Node::with_boot(
+                Controller::new(Config::default(), m, m).unwrap(),
+                1,
+                boot,
+                Some(&test_key()),
+            ),
+            enc: Encoder::with_signer(Signer::new(&test_key())),
             rx: Reassembler::default(),
             k: 1,
             got: Vec::new(),
@@ -107,12 +123,35 @@ impl Rig {
     /// Sends `msg` at `now_us`.
     pub fn deliver_at(&mut self, msg: &Message, now_us: u64) {
         let mut frames = Vec::new();
+        // The sender follows the node's announced freshness (boot, epoch).
+        self.enc.signer_mut().observe(self.node.freshness());
         self.enc
             .encode(msg, &mut |f: Frame| frames.push(f))
             .unwrap();
         for f in frames {
             let mut out = Vec::new();
             self.node.receive(&f, now_us, &mut |f: &Frame| out.push(*f));
+            self.collect(&out);
+        }
+    }
+
+    /// The frames the rig's sender would send for `msg` now (signed for the node's current
+    /// freshness), without delivering them: a capture for replay tests.
+    pub fn frames_of(&mut self, msg: &Message) -> Vec<Frame> {
+        let mut frames = Vec::new();
+        self.enc.signer_mut().observe(self.node.freshness());
+        self.enc
+            .encode(msg, &mut |f: Frame| frames.push(f))
+            .unwrap();
+        frames
+    }
+
+    /// Delivers raw frames at the current time (forged, replayed, captured ones).
+    pub fn receive_frames(&mut self, frames: &[Frame]) {
+        let now = self.now();
+        for f in frames {
+            let mut out = Vec::new();
+            self.node.receive(f, now, &mut |f: &Frame| out.push(*f));
             self.collect(&out);
         }
     }
@@ -269,6 +308,8 @@ pub fn heartbeat(node: shared::wire::NodeRole, tick: u32) -> Message {
         boot: 1,
         safe_reasons: 0,
         heartbeat_lost: 0,
+        epoch: 0,
+        key_check: 0,
     })
 }
 

@@ -248,6 +248,8 @@ impl ArmNode {
             boot,
             safe_reasons: 0,
             heartbeat_lost: 0,
+            epoch: 0,
+            key_check: 0,
         })
     }
 

@@ -9,7 +9,7 @@ use super::pick_place::{self, GuideSet, PickPlaceOptions};
 use shared_host::any::BusSpec;
 
 use super::frames::FirmwareFrames;
-use super::options::{self, FirmwareLaunch, Fixtures, Mode, RunOptions};
+use super::options::{self, FirmwareLaunch, Fixtures, Mode, RunKey, RunOptions};
 use super::runner;
 
 /// Arguments of `host-sim run`.
@@ -28,9 +28,18 @@ pub struct RunArgs {
     /// Path of the firmware host binary (default: `vf-firmware` next to this executable).
     #[arg(long, value_name = "PATH", conflicts_with = "connect")]
     pub firmware: Option<PathBuf>,
-    /// Connect to a firmware already running on the bus instead of starting one.
+    /// Connect to a firmware already running on the bus instead of starting one (needs the
+    /// firmware's `--key`).
     #[arg(long)]
     pub connect: bool,
+    /// The AES key file shared with the firmware (32 hex digits, mode 600). Default: a fresh
+    /// key per run, handed to the firmware the run starts.
+    #[arg(long, value_name = "FILE")]
+    pub key: Option<PathBuf>,
+    /// Sign commands with the public all-zero key (the firmware must run with
+    /// `--insecure-no-auth`): anyone on the bus could command the robot.
+    #[arg(long, conflicts_with = "key")]
+    pub insecure_no_auth: bool,
     /// Name of the userspace bus (default: a fresh name per run; with --connect, "vf", the
     /// firmware's default).
     #[arg(long, value_name = "NAME", conflicts_with = "can")]
@@ -213,8 +222,17 @@ impl RunArgs {
                 }
             })),
         };
+        let key = match (self.key, self.insecure_no_auth) {
+            (Some(p), _) => RunKey::File(p),
+            (None, true) => RunKey::Insecure,
+            (None, false) if self.connect => anyhow::bail!(
+                "--connect needs the running firmware's key: --key FILE (or --insecure-no-auth                  for a firmware started with it)"
+            ),
+            (None, false) => RunKey::Generate,
+        };
         Ok(RunOptions {
             firmware,
+            key,
             bus,
             mode: if self.realtime {
                 Mode::Realtime

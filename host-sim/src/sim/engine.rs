@@ -47,7 +47,7 @@
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use anyhow::bail;
+use anyhow::{Context, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use shared::wire::NodeRole;
@@ -167,6 +167,8 @@ fn node_status(role: NodeRole, tick: u32, boot: u32, frames: RoleFrames, errors:
         boot,
         safe_reasons: 0,
         heartbeat_lost: 0,
+        epoch: 0,
+        key_check: 0,
     })
 }
 
@@ -271,7 +273,12 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Firmw
     } else {
         format!("-{}", id.seed)
     };
-    let mut args = FirmwareArgs::new(opts.bus.clone(), opts.mode);
+    let key = opts
+        .auth
+        .as_ref()
+        .map(|a| a.arg.clone())
+        .context("the run's key is not resolved")?;
+    let mut args = FirmwareArgs::new(opts.bus.clone(), opts.mode, key);
     args.rate_hz = opts.rate_hz;
     args.timing_out = Some(out.join(format!("timing{tag}.json")));
     args.idle_timeout_s = Some(opts.firmware_idle_timeout_s);
@@ -366,6 +373,14 @@ pub(crate) fn run_trial<S: Scenario>(
         );
     }
     link.drain()?;
+    // Before anything is signed: the firmware's boot, freshness epoch and key check (a wrong
+    // key fails here, with both key checks), then a fresh epoch for this run's counters.
+    link.peer()
+        .await_controller(opts.join_timeout)
+        .context("authenticating with the firmware")?;
+    link.peer()
+        .resync(opts.peer_timeout)
+        .context("starting a freshness epoch with the firmware")?;
     upload_all(link, uploads, id.version(), &stop)?;
     let mut watch = FirmwareWatch::default();
     watch.uploaded();

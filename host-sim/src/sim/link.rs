@@ -54,12 +54,13 @@ pub(crate) struct Link {
 impl Link {
     /// Joins `spec`. The simulated nodes' boot value is the run's start time (Unix seconds,
     /// low 32 bits): like a real boot counter it differs from one power-up (run) to the next.
-    pub fn open(spec: &BusSpec) -> anyhow::Result<Self> {
+    /// Commands are signed with `key`.
+    pub fn open(spec: &BusSpec, key: &shared::wire::secoc::Key) -> anyhow::Result<Self> {
         let boot = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs() as u32);
         Ok(Self {
-            peer: Peer::new(spec.open()?),
+            peer: Peer::with_key(spec.open()?, key),
             clock_us: Arc::new(AtomicU64::new(0)),
             boot,
             role_tx: [0; NodeRole::ALL.len()],

@@ -13,6 +13,7 @@
 //! | [`plots`] | path, force and gating-weight plots |
 //! | [`options`] | what a run is told: firmware, bus, condition, limits |
 //! | [`frames`] | the firmware's end-effector frames and the pose conversions into them |
+//! | `auth` | the run's key: generated per run, or a shared key file, handed to the firmware |
 //! | `link` | the simulator's one bus endpoint (the harness peer, log in simulated time) |
 //! | `engine` | the lockstep trial engine behind the `Scenario` trait: firmware process, uploads, tick loop, heartbeats, restarts, timing |
 //! | `watch` | what the firmware's status and telemetry say: restarts, missed heartbeats, fixtures while unconfigured |
@@ -23,6 +24,7 @@
 //! | [`cli`] | the `run` arguments |
 
 pub mod arm_node;
+mod auth;
 pub mod cli;
 pub mod comanip_operator;
 pub mod contact;

@@ -22,6 +22,17 @@ pub(crate) enum FirmwareLaunch {
     Connect,
 }
 
+/// The key that authenticates the simulator's commands (`docs/security.md`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub(crate) enum RunKey {
+    /// A fresh random key per run, handed to the firmware the run starts.
+    Generate,
+    /// A key file shared with the firmware (`--key`).
+    File(PathBuf),
+    /// The public all-zero key (`--insecure-no-auth`): nothing is authenticated.
+    Insecure,
+}
+
 /// Who drives time (the firmware's `--mode`).
 pub(crate) use shared_host::harness::LoopMode as Mode;
 
@@ -58,6 +69,10 @@ impl Fixtures {
 pub(crate) struct RunOptions {
     /// Firmware process.
     pub firmware: FirmwareLaunch,
+    /// The key.
+    pub key: RunKey,
+    /// The key once resolved ([`RunOptions::resolve_key`], at the start of a run).
+    pub(crate) auth: Option<std::sync::Arc<super::auth::RunAuth>>,
     /// Bus.
     pub bus: BusSpec,
     /// Lockstep or real time.
@@ -117,6 +132,8 @@ impl Default for RunOptions {
     fn default() -> Self {
         Self {
             firmware: FirmwareLaunch::Connect,
+            key: RunKey::Generate,
+            auth: None,
             bus: BusSpec::Userspace("vfsim".into()),
             mode: Mode::Lockstep,
             seed: 0,
@@ -143,6 +160,21 @@ impl Default for RunOptions {
             artifacts: true,
             firmware_frames: FirmwareFrames::sim_tools(),
         }
+    }
+}
+
+impl RunOptions {
+    /// Resolves the run's key once (generating one where asked) and returns it.
+    ///
+    /// # Errors
+    /// As [`super::auth::RunAuth::resolve`].
+    pub(crate) fn resolve_key(&mut self) -> anyhow::Result<std::sync::Arc<super::auth::RunAuth>> {
+        if let Some(a) = &self.auth {
+            return Ok(a.clone());
+        }
+        let a = std::sync::Arc::new(super::auth::RunAuth::resolve(&self.key)?);
+        self.auth = Some(a.clone());
+        Ok(a)
     }
 }
 

@@ -66,7 +66,8 @@ pub(crate) fn run(opts: &mut RunOptions) -> anyhow::Result<RunReport> {
         trajectory: opts.trajectory_source.as_ref().map(|t| t.name()),
     };
 
-    let mut link = Link::open(&opts.bus)?;
+    let auth = opts.resolve_key()?;
+    let mut link = Link::open(&opts.bus, &auth.key)?;
     let bar = if opts.progress && opts.trials > 1 {
         let b = ProgressBar::new(u64::from(opts.trials));
         b.set_style(

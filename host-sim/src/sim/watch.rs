@@ -150,6 +150,8 @@ mod tests {
             boot,
             safe_reasons: 0,
             heartbeat_lost: 0,
+            epoch: 0,
+            key_check: 0,
         })
     }
 

@@ -12,6 +12,7 @@
 //! | [`socketcan`] | CAN FD raw socket on a real or `vcan` interface |
 //! | [`any`] | [`any::BusSpec`] / [`any::AnyBus`]: one of the above chosen at run time |
 //! | [`harness`] | a protocol [`harness::Peer`], the firmware as a child process, uploads |
+//! | [`keyfile`] | the AES key file of the authenticated frames: read (refusing loose permissions), write, generate |
 //! | [`timing`] | the typed timing report `vf-firmware` writes |
 //! | [`BoxedBus`] | a type-erased bus, so wrappers can be stacked behind one object type |
 
@@ -23,6 +24,7 @@ use shared::frame::Frame;
 pub mod any;
 pub mod candump;
 pub mod harness;
+pub mod keyfile;
 pub mod socketcan;
 pub mod timing;
 pub mod userspace;

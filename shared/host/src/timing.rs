@@ -56,6 +56,12 @@ pub struct NodeFigures {
     /// Why the node was in its safe state at exit (`shared::wire::messages::safe_reasons`
     /// bits), as its last `Status` announced them: after the shutdown, `SHUTDOWN` among them.
     pub safe_reasons: u16,
+    /// The authentication counters (accepted, rejected by reason and data id).
+    #[serde(default)]
+    pub auth: shared::wire::secoc::AuthCounters,
+    /// The freshness epoch at exit.
+    #[serde(default)]
+    pub epoch: u32,
 }
 
 /// The whole report.

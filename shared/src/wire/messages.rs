@@ -95,6 +95,9 @@ pub mod status_flags {
     pub const SAFE_STATE: u16 = 1 << 8;
     /// The energy tank of the fixtures is low: the fixture wrench is being scaled down.
     pub const TANK_LOW: u16 = 1 << 9;
+    /// No key is provisioned: the node rejects every authenticated frame (and so stays
+    /// unconfigured).
+    pub const NO_KEY: u16 = 1 << 10;
 }
 
 /// Bits of [`Status::safe_reasons`]: why a node is in its safe state (0: it is not). Several

@@ -215,6 +215,16 @@ impl Sign for NoSign {
     }
 }
 
+/// An optional signer: `None` signs nothing ([`WireError::Encode`], as [`NoSign`]).
+impl<S: Sign> Sign for Option<S> {
+    fn sign(&mut self, id: u16, data: &[u8]) -> Result<[u8; TRAILER_LEN], WireError> {
+        match self {
+            Some(s) => s.sign(id, data),
+            None => Err(WireError::Encode),
+        }
+    }
+}
+
 /// A receiver that **does not authenticate**: it strips the trailer and accepts the frame.
 /// For bus monitors, log checkers and peers that must decode others' traffic; never for a
 /// node that acts on it.
@@ -315,7 +325,7 @@ impl Sign for Signer {
 }
 
 /// Why the [`Verifier`] rejected frames, and what it accepted.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
 pub struct AuthCounters {
     /// Frames that verified.
     pub accepted: u32,
@@ -334,6 +344,9 @@ pub struct AuthCounters {
     pub epochs_started: u32,
     /// Rejections per authenticated data id ([`AUTHENTICATED_IDS`] order).
     pub rejected_by_id: [u32; AUTH_IDS],
+    /// Frames accepted per authenticated data id ([`AUTHENTICATED_IDS`] order).
+    #[serde(default)]
+    pub accepted_by_id: [u32; AUTH_IDS],
 }
 
 impl AuthCounters {
@@ -454,6 +467,9 @@ impl Verify for Verifier {
             return Err(self.reject(i, |c| &mut c.mac_failed));
         }
         self.counters.accepted = self.counters.accepted.wrapping_add(1);
+        if let Some(n) = self.counters.accepted_by_id.get_mut(i) {
+            *n = n.wrapping_add(1);
+        }
         if id == FRESHNESS_SYNC {
             self.counters.resyncs = self.counters.resyncs.wrapping_add(1);
             self.advance_epoch();

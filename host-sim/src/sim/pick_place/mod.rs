@@ -137,7 +137,8 @@ pub(crate) fn run(opts: &mut PickPlaceOptions) -> anyhow::Result<PickPlaceReport
         GuideSet::Default => Some(default_library(&out.join("default-guides"), opts)?),
         _ => None,
     };
-    let mut link = Link::open(&opts.run.bus)?;
+    let auth = opts.run.resolve_key()?;
+    let mut link = Link::open(&opts.run.bus, &auth.key)?;
     let mut trials = Vec::new();
     let mut aborted = None;
     for i in 0..opts.run.trials {

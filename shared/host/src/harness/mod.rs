@@ -14,8 +14,22 @@ pub mod peer;
 pub mod process;
 pub mod upload;
 
-pub use peer::{LogTo, Peer, PeerError, Polling, RecvTimeout};
+pub use peer::{AuthSetupError, KeyMismatch, LogTo, Peer, PeerError, Polling, RecvTimeout};
 pub use process::{
-    FirmwareArgs, FirmwareProcess, LoopMode, Output, RxFaults, Stopped, workspace_binary,
+    FirmwareArgs, FirmwareProcess, KeyArg, LoopMode, Output, RxFaults, Stopped, workspace_binary,
 };
+
+/// A fresh key written to `dir/vf.key` (mode 600) for a firmware started by a test or a run:
+/// returns the key and the argument that hands it to the firmware.
+///
+/// # Errors
+/// [`crate::keyfile::KeyFileError`].
+pub fn fresh_key(
+    dir: &std::path::Path,
+) -> Result<(shared::wire::secoc::Key, KeyArg), crate::keyfile::KeyFileError> {
+    let key = crate::keyfile::generate()?;
+    let path = dir.join("vf.key");
+    crate::keyfile::write(&path, &key)?;
+    Ok((key, KeyArg::File(path)))
+}
 pub use upload::{UploadError, UploadPolicy, UploadStats, encode_config, upload};

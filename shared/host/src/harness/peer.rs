@@ -7,8 +7,10 @@ use std::time::{Duration, Instant};
 
 use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
+use shared::wire::NodeRole;
 use shared::wire::codec::{Encoder, Reassembler};
-use shared::wire::messages::Message;
+use shared::wire::messages::{FreshnessSync, Message};
+use shared::wire::secoc::{Freshness, Key, Signer};
 use shared::wire::{WireCounters, WireError};
 
 use crate::any::AnyBus;
@@ -113,6 +115,60 @@ impl<E: std::error::Error + 'static> std::error::Error for PeerError<E> {
     }
 }
 
+/// The controller announces another key than the peer's (key check values).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct KeyMismatch {
+    /// This peer's key check value.
+    pub ours: u16,
+    /// The controller's.
+    pub theirs: u16,
+}
+
+/// Why a [`Peer`] could not start signing for the controller.
+#[derive(Debug)]
+pub enum AuthSetupError<E> {
+    /// No controller `Status` within the timeout.
+    NotHeard(Duration),
+    /// The controller runs with another key.
+    KeyMismatch(KeyMismatch),
+    /// The controller did not announce a new epoch after the request.
+    NotResynchronised(Duration),
+    /// Sending or receiving failed.
+    Peer(PeerError<E>),
+}
+
+impl<E: fmt::Display> fmt::Display for AuthSetupError<E> {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            AuthSetupError::NotHeard(t) => write!(
+                f,
+                "no Status from the controller within {:.1} s: is the firmware running on this bus?",
+                t.as_secs_f64()
+            ),
+            AuthSetupError::KeyMismatch(k) => write!(
+                f,
+                "the controller runs with another key (its key check {:#06x}, ours {:#06x}):                  give both the same --key file",
+                k.theirs, k.ours
+            ),
+            AuthSetupError::NotResynchronised(t) => write!(
+                f,
+                "the controller did not start a new freshness epoch within {:.1} s after the                  request (lost, or another key)",
+                t.as_secs_f64()
+            ),
+            AuthSetupError::Peer(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl<E: std::error::Error + 'static> std::error::Error for AuthSetupError<E> {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        match self {
+            AuthSetupError::Peer(e) => Some(e),
+            _ => None,
+        }
+    }
+}
+
 /// Where a [`Peer`] logs its traffic: a candump `-L` stream with its own clock (wall or
 /// simulated time).
 pub struct LogTo {
@@ -133,9 +189,16 @@ struct Log {
 
 /// A protocol endpoint on a bus: encodes messages into frames, reassembles received frames
 /// into messages, counts both directions and (optionally) logs every frame.
+///
+/// A peer built [`Peer::with_key`] signs the authenticated kinds (SYNC, vision, uploads) for
+/// the freshness the controller announces in its `Status` (followed on every receive), and
+/// notes when the controller announces another key's check value ([`Peer::key_mismatch`]).
+/// A peer without a key cannot send those kinds ([`WireError::Encode`]). It never verifies
+/// what it receives (it is not the node that acts on commands).
 pub struct Peer<B> {
     bus: B,
-    enc: Encoder,
+    enc: Encoder<Option<Signer>>,
+    key_mismatch: Option<KeyMismatch>,
     reasm: Reassembler<4>,
     log: Option<Log>,
     t0: Instant,
@@ -144,11 +207,21 @@ pub struct Peer<B> {
 }
 
 impl<B: RecvTimeout> Peer<B> {
-    /// A peer on `bus`.
+    /// A peer on `bus` without a key.
     pub fn new(bus: B) -> Self {
+        Self::build(bus, None)
+    }
+
+    /// A peer on `bus` signing with `key`.
+    pub fn with_key(bus: B, key: &Key) -> Self {
+        Self::build(bus, Some(Signer::new(key)))
+    }
+
+    fn build(bus: B, signer: Option<Signer>) -> Self {
         Self {
             bus,
-            enc: Encoder::new(),
+            enc: Encoder::with_signer(signer),
+            key_mismatch: None,
             reasm: Reassembler::default(),
             log: None,
             t0: Instant::now(),
@@ -240,6 +313,7 @@ impl<B: RecvTimeout> Peer<B> {
             self.log_frame(&f);
             let now = self.t0.elapsed().as_micros() as u64;
             if let Ok(Some(m)) = self.reasm.push(&f, now) {
+                self.follow(&m);
                 return Ok(Some(m));
             }
             if left.is_zero() {
@@ -277,6 +351,100 @@ impl<B: RecvTimeout> Peer<B> {
     pub fn drain(&mut self) -> Result<(), PeerError<B::Error>> {
         while self.recv(Duration::ZERO)?.is_some() {}
         Ok(())
+    }
+
+    /// Follows the controller's announced freshness and key check.
+    fn follow(&mut self, m: &Message) {
+        let (Message::Status(st), Some(signer)) = (m, self.enc.signer_mut().as_mut()) else {
+            return;
+        };
+        if st.node != NodeRole::Controller {
+            return;
+        }
+        if st.key_check != signer.key_check() {
+            self.key_mismatch = Some(KeyMismatch {
+                ours: signer.key_check(),
+                theirs: st.key_check,
+            });
+            return;
+        }
+        self.key_mismatch = None;
+        signer.observe(Freshness {
+            boot: st.boot,
+            epoch: st.epoch,
+        });
+    }
+
+    /// The freshness this peer signs for (`None`: no controller `Status` heard yet, or no key).
+    pub fn freshness(&self) -> Option<Freshness> {
+        self.enc.signer().as_ref().and_then(Signer::freshness)
+    }
+
+    /// The signer (`None` for a peer without a key): its counters say how many frames of each
+    /// authenticated kind this peer signed in the current freshness epoch.
+    pub fn signer(&self) -> Option<&Signer> {
+        self.enc.signer().as_ref()
+    }
+
+    /// Set while the controller's last `Status` announced another key than this peer's.
+    pub fn key_mismatch(&self) -> Option<KeyMismatch> {
+        self.key_mismatch
+    }
+
+    /// Waits up to `timeout` for the controller to announce itself and checks its key:
+    /// what a sender must do before it can sign anything.
+    ///
+    /// # Errors
+    /// [`AuthSetupError`]: nothing heard, another key, or the bus failed.
+    pub fn await_controller(
+        &mut self,
+        timeout: Duration,
+    ) -> Result<Freshness, AuthSetupError<B::Error>> {
+        let heard = self
+            .recv_until(
+                timeout,
+                |m| matches!(m, Message::Status(s) if s.node == NodeRole::Controller),
+            )
+            .map_err(AuthSetupError::Peer)?;
+        if let Some(k) = self.key_mismatch {
+            return Err(AuthSetupError::KeyMismatch(k));
+        }
+        match (heard, self.freshness()) {
+            (true, Some(f)) => Ok(f),
+            _ => Err(AuthSetupError::NotHeard(timeout)),
+        }
+    }
+
+    /// Asks the controller for a new freshness epoch (`FreshnessSync`) and waits up to
+    /// `timeout` for it to be announced: a sender that (re)starts against a running
+    /// controller does this first, since its counters start again at 1.
+    ///
+    /// # Errors
+    /// As [`Peer::await_controller`]; [`AuthSetupError::NotResynchronised`] when no new epoch
+    /// was announced (the request was lost, or the controller has another key).
+    pub fn resync(&mut self, timeout: Duration) -> Result<Freshness, AuthSetupError<B::Error>> {
+        let f = match self.freshness() {
+            Some(f) => f,
+            None => self.await_controller(timeout)?,
+        };
+        self.send(&Message::FreshnessSync(FreshnessSync {
+            boot: f.boot,
+            epoch: f.epoch,
+        }))
+        .map_err(AuthSetupError::Peer)?;
+        let deadline = Instant::now() + timeout;
+        while Instant::now() < deadline {
+            let left = deadline.saturating_duration_since(Instant::now());
+            self.recv(left.min(Duration::from_millis(20)))
+                .map_err(AuthSetupError::Peer)?;
+            if let Some(k) = self.key_mismatch {
+                return Err(AuthSetupError::KeyMismatch(k));
+            }
+            if self.freshness().is_some_and(|now| now != f) {
+                return Ok(self.freshness().unwrap_or(f));
+            }
+        }
+        Err(AuthSetupError::NotResynchronised(timeout))
     }
 
     /// Frames sent.

@@ -51,6 +51,15 @@ pub struct RxFaults {
     pub seed: u64,
 }
 
+/// How the firmware authenticates commands (`--key FILE` or `--insecure-no-auth`).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum KeyArg {
+    /// `--key FILE`: the shared AES key ([`crate::keyfile`]).
+    File(PathBuf),
+    /// `--insecure-no-auth`: the public all-zero key — anyone on the bus can command it.
+    InsecureNoAuth,
+}
+
 /// The command line of `vf-firmware`, typed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct FirmwareArgs {
@@ -77,11 +86,13 @@ pub struct FirmwareArgs {
     pub faults: Option<RxFaults>,
     /// `--boot-file`: the persistent boot counter.
     pub boot_file: Option<PathBuf>,
+    /// `--key` / `--insecure-no-auth`.
+    pub key: KeyArg,
 }
 
 impl FirmwareArgs {
-    /// The firmware on `bus` in `mode` at 1 kHz, everything else at its defaults.
-    pub fn new(bus: BusSpec, mode: LoopMode) -> Self {
+    /// The firmware on `bus` in `mode` at 1 kHz with `key`, everything else at its defaults.
+    pub fn new(bus: BusSpec, mode: LoopMode, key: KeyArg) -> Self {
         Self {
             bus,
             mode,
@@ -94,6 +105,7 @@ impl FirmwareArgs {
             trace_every: None,
             faults: None,
             boot_file: None,
+            key,
         }
     }
 
@@ -139,6 +151,10 @@ impl FirmwareArgs {
         }
         if let Some(p) = &self.boot_file {
             push("--boot-file", p.into());
+        }
+        match &self.key {
+            KeyArg::File(p) => push("--key", p.into()),
+            KeyArg::InsecureNoAuth => a.push("--insecure-no-auth".into()),
         }
         a
     }
@@ -352,7 +368,11 @@ mod tests {
 
     #[test]
     fn arguments_name_every_option_set() {
-        let mut a = FirmwareArgs::new(BusSpec::SocketCan("vcan0".into()), LoopMode::Lockstep);
+        let mut a = FirmwareArgs::new(
+            BusSpec::SocketCan("vcan0".into()),
+            LoopMode::Lockstep,
+            KeyArg::File("vf.key".into()),
+        );
         a.timing_out = Some(PathBuf::from("t.json"));
         a.idle_timeout_s = Some(30.0);
         a.faults = Some(RxFaults {
@@ -397,6 +417,8 @@ mod tests {
             "7",
             "--boot-file",
             "boot",
+            "--key",
+            "vf.key",
         ];
         assert_eq!(got, want);
     }
