@@ -146,7 +146,7 @@ fn load_key(a: &Args) -> anyhow::Result<shared::wire::secoc::Key> {
         Some(p) => Ok(shared_host::keyfile::load(p)?),
         None => {
             eprintln!(
-                "vf-firmware: !!! INSECURE: --insecure-no-auth — commands are not authenticated;                  anyone on this bus can command the robot !!!"
+                "vf-firmware: !!! INSECURE: --insecure-no-auth — commands are not authenticated; anyone on this bus can command the robot !!!"
             );
             Ok(shared::wire::secoc::Key::INSECURE_PUBLIC)
         }

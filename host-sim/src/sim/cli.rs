@@ -226,7 +226,7 @@ impl RunArgs {
             (Some(p), _) => RunKey::File(p),
             (None, true) => RunKey::Insecure,
             (None, false) if self.connect => anyhow::bail!(
-                "--connect needs the running firmware's key: --key FILE (or --insecure-no-auth                  for a firmware started with it)"
+                "--connect needs the running firmware's key: --key FILE (or --insecure-no-auth for a firmware started with it)"
             ),
             (None, false) => RunKey::Generate,
         };

@@ -147,12 +147,12 @@ impl<E: fmt::Display> fmt::Display for AuthSetupError<E> {
             ),
             AuthSetupError::KeyMismatch(k) => write!(
                 f,
-                "the controller runs with another key (its key check {:#06x}, ours {:#06x}):                  give both the same --key file",
+                "the controller runs with another key (its key check {:#06x}, ours {:#06x}): give both the same --key file",
                 k.theirs, k.ours
             ),
             AuthSetupError::NotResynchronised(t) => write!(
                 f,
-                "the controller did not start a new freshness epoch within {:.1} s after the                  request (lost, or another key)",
+                "the controller did not start a new freshness epoch within {:.1} s after the request (lost, or another key)",
                 t.as_secs_f64()
             ),
             AuthSetupError::Peer(e) => write!(f, "{e}"),
