@@ -438,14 +438,18 @@ impl Verify for Verifier {
         let (fv, mac) = trailer.split_at(FV_LEN);
         let low = fv.first().copied().unwrap_or(0);
         let latest = self.latest.get(i).copied().unwrap_or(u32::MAX);
-        let candidate = if id == FRESHNESS_SYNC {
-            // Valid once per epoch: accepting it starts the next one.
-            (low == 0).then_some(0)
+        let counter = if id == FRESHNESS_SYNC {
+            // Valid once per epoch (accepting it starts the next one), and only with counter
+            // 0: any other freshness byte is forged or corrupted, not an exhausted counter.
+            if low != 0 {
+                return Err(self.reject(i, |c| &mut c.mac_failed));
+            }
+            0
         } else {
-            reconstruct(latest, low)
-        };
-        let Some(counter) = candidate else {
-            return Err(self.reject(i, |c| &mut c.exhausted));
+            let Some(counter) = reconstruct(latest, low) else {
+                return Err(self.reject(i, |c| &mut c.exhausted));
+            };
+            counter
         };
         if full_mac(cmac, id, data, self.fresh, counter)
             .verify_truncated_left(mac)
@@ -568,6 +572,32 @@ mod tests {
         // The old sender's frames of the previous epoch no longer verify.
         let old = s.sign(VISION_CLEAR, b"x").unwrap();
         assert!(v.verify(VISION_CLEAR, b"x", &old).is_err());
+    }
+
+    #[test]
+    fn a_freshness_sync_with_a_nonzero_freshness_byte_is_a_mac_failure() {
+        let (mut s, mut v) = pair();
+        let req = s.sign(FRESHNESS_SYNC, b"r").unwrap();
+        assert_eq!(req[0], 0);
+        for low in 1..=u8::MAX {
+            let mut bad = req;
+            bad[0] = low;
+            assert_eq!(
+                v.verify(FRESHNESS_SYNC, b"r", &bad),
+                Err(WireError::Unauthentic)
+            );
+        }
+        let c = *v.counters();
+        assert_eq!((c.mac_failed, c.exhausted, c.resyncs), (255, 0, 0));
+        assert_eq!(c.rejected_by_id[slot(FRESHNESS_SYNC).unwrap()], 255);
+        // Only an exhausted counter space is `exhausted`.
+        let mut spent = v.clone();
+        spent.latest[slot(SYNC).unwrap()] = u32::MAX;
+        let t = s.sign(SYNC, b"a").unwrap();
+        assert_eq!(spent.verify(SYNC, b"a", &t), Err(WireError::Unauthentic));
+        assert_eq!(spent.counters().exhausted, 1);
+        assert_eq!(v.verify(FRESHNESS_SYNC, b"r", &req), Ok(()));
+        assert_eq!(v.counters().resyncs, 1);
     }
 
     #[test]
