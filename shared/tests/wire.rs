@@ -1,17 +1,157 @@
 //! Integration tests of the wire protocol: round trips of every message, one rejection test
-//! per error kind, tables and uploads, property tests, and the DBC fixture for
-//! `tests/reference/check_dbc.py`.
+//! per error kind, authenticated frames (`shared::wire::secoc`), tables and uploads, property
+//! tests, and the DBC fixture for `tests/reference/check_dbc.py`.
+//!
+//! Authenticated kinds (`secoc::AUTHENTICATED_IDS`) are encoded by a keyed [`Signer`] that has
+//! observed the controller's freshness ([`signer`], [`signed`]) and decoded by the controller's
+//! reassembler, whose [`Verifier`] checks them ([`verified`], [`decode_all`],
+//! [`one_verified`]). Tests about framing only (lengths, fragment headers, slots, timeouts)
+//! decode with the unverified `Reassembler::default()` of a bus monitor ([`one`],
+//! [`decode_monitor`]) and say so.
 
 use proptest::prelude::*;
 use shared::config::{Config, FixtureEnable, GuideWeighting};
-use shared::frame::Frame;
-use shared::wire::codec::{self, DEFAULT_TIMEOUT_US, Framing, Reassembler, encode_frames, framing};
+use shared::frame::{FD_LENGTHS, Frame, MAX_CLASSIC_LEN};
+use shared::wire::codec::{
+    self, DEFAULT_TIMEOUT_US, FRAGMENT_PAYLOAD, Framing, MAX_FRAGMENTS, Reassembler, encode_frames,
+    encode_frames_signed, framing,
+};
 use shared::wire::ids::{self, Arm, MessageKind, NodeRole};
 use shared::wire::messages::*;
+use shared::wire::secoc::{
+    self, AUTHENTICATED_IDS, Freshness, Key, Sign, Signer, TRAILER_LEN, Verifier, Verify,
+};
 use shared::wire::table::{
     self, ControllerTableReceiver, GuideSample, TableReceiver, TrajectorySample,
 };
 use shared::wire::{Encoder, WireError, layout};
+
+/// The frames of one message.
+type Frames = heapless::Vec<Frame, MAX_FRAGMENTS>;
+
+/// The key of these tests (RFC 4493's example key).
+const KEY: [u8; 16] = [
+    0x2b, 0x7e, 0x15, 0x16, 0x28, 0xae, 0xd2, 0xa6, 0xab, 0xf7, 0x15, 0x88, 0x09, 0xcf, 0x4f, 0x3c,
+];
+/// The controller's boot counter in these tests (the `boot` [`status`] announces).
+const BOOT: u32 = 12;
+
+fn key() -> Key {
+    Key::new(KEY).unwrap()
+}
+
+/// The controller's verifier: keyed, boot [`BOOT`], epoch 0, nothing accepted yet.
+fn verifier() -> Verifier {
+    Verifier::new(Some(&key()), BOOT)
+}
+
+/// A sender (host, perception) with the key that has heard the controller's `Status` (boot
+/// [`BOOT`], epoch 0): its first frame of every authenticated identifier has counter 1.
+fn signer() -> Signer {
+    let mut s = Signer::new(&key());
+    assert!(s.observe(verifier().freshness()));
+    s
+}
+
+/// The controller's reassembler: authenticated kinds checked by a fresh [`verifier`].
+fn verified<const N: usize>() -> Reassembler<N, Verifier> {
+    Reassembler::with_verifier(DEFAULT_TIMEOUT_US, verifier())
+}
+
+/// The frames of `m`; an authenticated kind signed by a fresh [`signer`] (counter 1).
+fn signed(m: &Message, counter: u8) -> Frames {
+    encode_frames_signed(m, counter, &mut signer()).unwrap()
+}
+
+/// Pushes `frames` into `r`, 10 µs apart from `t0`: the first error, else the last result.
+fn push_all<const N: usize, V: Verify>(
+    r: &mut Reassembler<N, V>,
+    frames: &[Frame],
+    t0: u64,
+) -> Result<Option<Message>, WireError> {
+    let mut out = Ok(None);
+    for (i, f) in frames.iter().enumerate() {
+        out = Ok(r.push(f, t0 + i as u64 * 10)?);
+    }
+    out
+}
+
+/// `frames` through the controller's reassembler ([`verified`]).
+fn decode_all(frames: &[Frame]) -> Result<Option<Message>, WireError> {
+    push_all(&mut verified::<4>(), frames, 0)
+}
+
+/// `frames` through a bus monitor's reassembler (unverified: the trailer is not checked).
+fn decode_monitor(frames: &[Frame]) -> Result<Option<Message>, WireError> {
+    push_all(&mut Reassembler::<4>::default(), frames, 0)
+}
+
+/// One frame through a bus monitor's reassembler (for tests about framing only).
+fn one(frame: &Frame) -> Result<Option<Message>, WireError> {
+    Reassembler::<4>::default().push(frame, 0)
+}
+
+/// One frame through the controller's reassembler ([`verified`]).
+fn one_verified(frame: &Frame) -> Result<Option<Message>, WireError> {
+    verified::<4>().push(frame, 0)
+}
+
+fn fd(id: u16, data: &[u8]) -> Frame {
+    Frame::fd(u32::from(id), data).unwrap()
+}
+
+/// A frame as the encoder sends a single frame: classic up to 8 bytes, FD above.
+fn frame_of(id: u16, data: &[u8]) -> Frame {
+    if data.len() <= MAX_CLASSIC_LEN {
+        Frame::classic(u32::from(id), data).unwrap()
+    } else {
+        fd(id, data)
+    }
+}
+
+/// `body ‖ trailer`, the trailer `signer` computes for `id` over `body`: an authenticated
+/// frame built by hand by the key holder, to reach the checks behind the MAC.
+fn sealed(signer: &mut Signer, id: u16, body: &[u8]) -> Vec<u8> {
+    let mut v = body.to_vec();
+    v.extend_from_slice(&signer.sign(id, body).unwrap());
+    v
+}
+
+/// The bytes a frame's MAC covers (all before the trailer) and its trailer.
+fn split_trailer(data: &[u8]) -> (&[u8], [u8; TRAILER_LEN]) {
+    let (body, t) = data.split_at(data.len() - TRAILER_LEN);
+    (body, t.try_into().unwrap())
+}
+
+/// The stream of a fragmented message (every fragment's bytes after its header: postcard
+/// bytes and zero padding, which the MAC covers) and its trailer.
+fn stream_of(frames: &[Frame]) -> (Vec<u8>, [u8; TRAILER_LEN]) {
+    let mut all = Vec::new();
+    for f in frames {
+        all.extend_from_slice(&f.data()[1..]);
+    }
+    let (stream, trailer) = split_trailer(&all);
+    (stream.to_vec(), trailer)
+}
+
+/// `count` fragments with message counter `counter` carrying `stream` and `trailer`: 63
+/// stream bytes in each but the last, the rest and the trailer in the last one.
+fn fragments(id: u16, counter: u8, count: usize, stream: &[u8], trailer: &[u8]) -> Vec<Frame> {
+    assert!(stream.len() >= FRAGMENT_PAYLOAD * (count - 1));
+    (0..count)
+        .map(|i| {
+            let header = (counter << 4) | ((i as u8) << 2) | (count as u8 - 1);
+            let mut data = vec![header];
+            if i + 1 < count {
+                data.extend_from_slice(&stream[i * FRAGMENT_PAYLOAD..(i + 1) * FRAGMENT_PAYLOAD]);
+            } else {
+                data.extend_from_slice(&stream[i * FRAGMENT_PAYLOAD..]);
+                data.extend_from_slice(trailer);
+            }
+            fd(id, &data)
+        })
+        .collect()
+}
 
 fn joint_state(arm: Arm) -> JointState {
     JointState {
@@ -52,7 +192,7 @@ fn status(node: NodeRole) -> Status {
         frames_tx: 2_000_000,
         errors: 3,
         config_version: 7,
-        boot: 12,
+        boot: BOOT,
         safe_reasons: 0x0021,
         heartbeat_lost: 0x05,
         epoch: 3,
@@ -161,6 +301,11 @@ fn samples() -> Vec<Message> {
             version: 9,
             reason: NackReason::CrcMismatch,
         }),
+        // For the controller's freshness in these tests (boot BOOT, epoch 0).
+        Message::FreshnessSync(FreshnessSync {
+            boot: BOOT,
+            epoch: 0,
+        }),
     ];
     for arm in Arm::ALL {
         v.push(Message::JointState(joint_state(arm)));
@@ -172,13 +317,20 @@ fn samples() -> Vec<Message> {
     v
 }
 
-fn decode_all(frames: &[Frame]) -> Result<Option<Message>, WireError> {
-    let mut r = Reassembler::<4>::default();
-    let mut out = Ok(None);
-    for (i, f) in frames.iter().enumerate() {
-        out = Ok(r.push(f, i as u64 * 10)?);
-    }
-    out
+/// The samples of the authenticated kinds, one per authenticated identifier.
+fn auth_samples() -> Vec<Message> {
+    samples()
+        .into_iter()
+        .filter(|m| codec::is_authenticated(m.kind()))
+        .collect()
+}
+
+/// The authenticated samples sent in one frame (the fixed layout and the single frames).
+fn auth_single_samples() -> Vec<Message> {
+    auth_samples()
+        .into_iter()
+        .filter(|m| !matches!(framing(m.kind()), Framing::Fragmented(_)))
+        .collect()
 }
 
 #[test]
@@ -189,13 +341,61 @@ fn every_message_round_trips_and_every_id_is_covered() {
     seen.dedup();
     assert_eq!(seen.len(), MessageKind::ALL.len(), "a kind has no sample");
     for m in &msgs {
-        let frames = encode_frames(m, 5).unwrap();
+        // Authenticated kinds signed by a sender and verified by the controller; the other
+        // kinds take the same path (the signer and verifier are not asked).
+        let frames = signed(m, 5);
         for f in &frames {
             assert_eq!(f.id(), u32::from(m.id()));
             assert!(!f.is_extended());
         }
         assert_eq!(decode_all(&frames), Ok(Some(m.clone())), "{m:?}");
+        // A bus monitor decodes the same frames.
+        assert_eq!(decode_monitor(&frames), Ok(Some(m.clone())), "{m:?}");
+        // Without a signer: the same frames for an unauthenticated kind, none for the others.
+        if codec::is_authenticated(m.kind()) {
+            assert_eq!(encode_frames(m, 5), Err(WireError::Encode), "{m:?}");
+        } else {
+            assert_eq!(encode_frames(m, 5), Ok(frames), "{m:?}");
+        }
     }
+}
+
+#[test]
+fn the_authenticated_kinds_are_the_documented_ones() {
+    let auth: Vec<u16> = MessageKind::ALL
+        .iter()
+        .filter(|k| codec::is_authenticated(**k))
+        .map(|k| k.id())
+        .collect();
+    let mut want = AUTHENTICATED_IDS.to_vec();
+    want.sort_unstable();
+    assert_eq!(auth, want);
+    assert_eq!(
+        want,
+        [
+            ids::SYNC,
+            ids::VISION_EXPERT,
+            ids::VISION_FRAME_END,
+            ids::VISION_REMOVE,
+            ids::VISION_CLEAR,
+            ids::TABLE_BEGIN,
+            ids::TABLE_CHUNK,
+            ids::TABLE_COMMIT,
+            ids::FRESHNESS_SYNC,
+        ]
+    );
+    // Everything the perception PC and the host send is authenticated, and SYNC; the
+    // drives' joint states, every node's status and the controller's reports are not.
+    for k in MessageKind::ALL {
+        let sent_to_controller = k.sender() != NodeRole::Controller
+            && !matches!(k, MessageKind::JointState(_) | MessageKind::Status(_));
+        assert_eq!(
+            codec::is_authenticated(k),
+            sent_to_controller || k == MessageKind::Sync,
+            "{k:?}"
+        );
+    }
+    assert_eq!(auth_samples().len(), AUTHENTICATED_IDS.len());
 }
 
 #[test]
@@ -228,10 +428,7 @@ fn guide_telemetry_fits_one_frame_and_rejects_data_for_empty_slots() {
         b
     })
     .unwrap();
-    assert_eq!(
-        Reassembler::<4>::default().push(&f, 0),
-        Err(WireError::InvalidField)
-    );
+    assert_eq!(one_verified(&f), Err(WireError::InvalidField));
     // Unit fractions: rounding to nearest, clamped, NaN → 0.
     assert_eq!(unit_to_u16(1.0), 65535);
     assert_eq!(unit_to_u16(0.5), 32768);
@@ -249,60 +446,109 @@ fn frame_len(n: usize) -> usize {
         .unwrap_or(64)
 }
 
+/// The length of a single frame carrying `n` bytes: classic up to 8, else the next FD length.
+fn single_len(n: usize) -> usize {
+    if n <= MAX_CLASSIC_LEN {
+        n
+    } else {
+        frame_len(n)
+    }
+}
+
 #[test]
 fn sizes_and_frames_per_message() {
-    // Printed with `--nocapture`; the table in docs/protocol.md lists the same numbers.
+    // Printed with `--nocapture`; docs/protocol.md lists the same numbers.
+    let mut got = Vec::new();
     for m in samples() {
-        let frames = encode_frames(&m, 0).unwrap();
+        let frames = signed(&m, 0);
         let lens: Vec<usize> = frames.iter().map(|f| f.data().len()).collect();
         let max = codec::max_postcard_len(m.kind());
+        let fd = frames.iter().all(Frame::is_fd);
+        assert!(fd || frames.iter().all(|f| !f.is_fd()));
         println!(
-            "{:>5x} {:?}: framing {:?}, max postcard {max}, frames {} {lens:?} {}",
+            "{:>5x} {:?}: framing {:?}, max postcard {max}, frames {} {lens:?} {}{}",
             m.id(),
             m.kind(),
             framing(m.kind()),
             frames.len(),
-            if frames.iter().all(Frame::is_fd) {
-                "FD"
+            if fd { "FD" } else { "classic" },
+            if codec::is_authenticated(m.kind()) {
+                ", authenticated"
             } else {
-                "classic"
+                ""
             },
         );
+        got.push((m.id(), lens, fd));
     }
-    // The pinned ones of the bus budget.
-    let n = |m: &Message| encode_frames(m, 0).unwrap();
+    // Every sample, pinned: the fixed layouts (SYNC with its 5-byte trailer), and the single
+    // frames `[postcard][zero padding][trailer]` of the smallest valid length.
+    let want: Vec<(u16, Vec<usize>, bool)> = vec![
+        (ids::SYNC, vec![20], true),              // 15-byte layout + trailer
+        (ids::TELEMETRY, vec![48], true),         // 48 postcard bytes, unauthenticated
+        (ids::GUIDE_TELEMETRY, vec![32], true),   // 29 + 3 padding
+        (ids::VISION_EXPERT, vec![64, 64], true), // 119 postcard + 2 padding + trailer
+        (ids::VISION_FRAME_END, vec![12], true),  // 6 + 1 padding + trailer (was classic 6)
+        (ids::VISION_REMOVE, vec![12], true),     // 6 + 1 + 5
+        (ids::VISION_CLEAR, vec![12], true),      // 5 + 2 + 5
+        (ids::TABLE_BEGIN, vec![16], true),       // 10 + 1 + 5
+        (ids::TABLE_CHUNK, vec![64], true),       // 56 + 3 + 5
+        (ids::TABLE_COMMIT, vec![6], false),      // 1 + 5, classic
+        (ids::TABLE_ACK, vec![2], false),
+        (ids::TABLE_NACK, vec![2], false),
+        (ids::FRESHNESS_SYNC, vec![7], false), // 2 + 5, classic
+        (ids::joint_state(Arm::Remote), vec![64], true),
+        (ids::torque(Arm::Remote), vec![20], true),
+        (ids::joint_state(Arm::Input), vec![64], true),
+        (ids::torque(Arm::Input), vec![20], true),
+    ]
+    .into_iter()
+    .chain(NodeRole::ALL.map(|n| (ids::status(n), vec![48], true)))
+    .collect();
+    assert_eq!(got, want);
+    // The worst case of every single-frame kind (its largest postcard encoding and the
+    // trailer) still fits one frame; the lengths of the bus budget.
+    let worst = |k: MessageKind| {
+        let t = if codec::is_authenticated(k) {
+            TRAILER_LEN
+        } else {
+            0
+        };
+        single_len(codec::max_postcard_len(k) + t)
+    };
+    let singles: Vec<(MessageKind, usize)> = MessageKind::ALL
+        .into_iter()
+        .filter(|k| framing(*k) == Framing::Single)
+        .map(|k| (k, worst(k)))
+        .collect();
+    println!("worst-case single frames: {singles:?}");
     assert_eq!(
-        n(&Message::JointState(joint_state(Arm::Remote)))[0]
-            .data()
-            .len(),
-        64
+        singles,
+        [
+            (MessageKind::VisionFrameEnd, 16), // 11 + 5
+            (MessageKind::VisionRemove, 20),   // 13 + 5
+            (MessageKind::VisionClear, 16),    // 10 + 5
+            (MessageKind::Telemetry, 64),      // 53
+            (MessageKind::GuideTelemetry, 64), // 54
+            (MessageKind::TableBegin, 20),     // 15 + 5
+            (MessageKind::TableChunk, 64),     // 59 + 5: TABLE_CHUNK_LEN 52 fills the frame
+            (MessageKind::TableCommit, 8),     // 3 + 5, classic
+            (MessageKind::FreshnessSync, 16),  // 10 + 5
+            (MessageKind::TableAck, 5),
+            (MessageKind::TableNack, 4),
+        ]
     );
     assert_eq!(
-        n(&Message::TorqueCommand(torque(Arm::Remote)))[0]
-            .data()
-            .len(),
-        20
+        codec::max_postcard_len(MessageKind::TableChunk) + TRAILER_LEN,
+        64,
+        "a full chunk and its trailer fill one frame exactly"
     );
-    assert_eq!(
-        n(&Message::Status(status(NodeRole::Host)))[0].data().len(),
-        32
-    );
-    let sync = n(&Message::Sync(Sync {
-        tick: 1,
-        time_us: 1,
-    }));
-    assert_eq!((sync[0].data().len(), sync[0].is_fd()), (16, true));
-    let e = n(&Message::VisionExpert(expert(17, 3)));
-    assert_eq!(
-        e.iter().map(|f| f.data().len()).collect::<Vec<_>>(),
-        [64, 64]
-    );
-    let end = n(&Message::VisionFrameEnd(VisionFrameEnd {
-        count: 16,
-        stamp_us: 3_600_000_000,
-    }));
-    assert_eq!((end[0].data().len(), end[0].is_fd()), (6, false));
     assert_eq!(framing(MessageKind::VisionExpert), Framing::Fragmented(3));
+    assert_eq!(framing(MessageKind::Sync), Framing::Fixed(layout::SYNC_LEN));
+    assert_eq!(layout::SYNC_LEN + TRAILER_LEN, 20);
+    assert_eq!(
+        framing(MessageKind::Status(NodeRole::Host)),
+        Framing::Fixed(48)
+    );
 }
 
 #[test]
@@ -333,101 +579,291 @@ fn sixteen_bit_ticks_compare_modulo_2_16() {
 
 #[test]
 fn vision_expert_worst_case_is_three_frames() {
+    // 126 postcard bytes (3-byte id, 10-byte stamp) and the 5-byte trailer: 131 bytes over
+    // 63-byte fragment payloads, the last fragment the header and the trailer alone.
     let e = expert3();
-    let frames = encode_frames(&Message::VisionExpert(e), 1).unwrap();
-    assert_eq!(frames.len(), 3);
+    assert_eq!(pc(&e).unwrap().len(), 126);
+    let frames = signed(&Message::VisionExpert(e), 1);
+    let lens: Vec<usize> = frames.iter().map(|f| f.data().len()).collect();
+    assert_eq!(lens, [64, 64, 6]);
     assert_eq!(decode_all(&frames), Ok(Some(Message::VisionExpert(e))));
 }
 
-fn fd(id: u16, data: &[u8]) -> Frame {
-    Frame::fd(u32::from(id), data).unwrap()
-}
-
-fn one(frame: &Frame) -> Result<Option<Message>, WireError> {
-    Reassembler::<4>::default().push(frame, 0)
+/// The bus budget counts two fragments per expert. With the 5-byte trailer in place of the
+/// 4-byte CRC-32C, two fragments hold at most 121 postcard bytes (126 − 5): the id's and the
+/// stamp's varints together at most 8 bytes (112 bytes of floats and the `seq` byte take
+/// the rest), one byte less than before authentication.
+#[test]
+fn vision_expert_typical_case_is_two_frames() {
+    let frames_for = |id: u16, stamp_us: u64| {
+        let e = VisionExpert {
+            stamp_us,
+            ..expert(id, 0)
+        };
+        let frames = signed(&Message::VisionExpert(e), 0);
+        assert_eq!(decode_all(&frames), Ok(Some(Message::VisionExpert(e))));
+        (pc(&e).unwrap().len(), frames.len())
+    };
+    // The test samples: one hour of camera time.
+    assert_eq!(frames_for(17, 3_600_000_000), (119, 2));
+    assert_eq!(frames_for(400, 3_600_000_000), (120, 2));
+    // At the boundary: 1-byte id (< 128) with a 7-byte stamp (< 2^49 µs, 17.8 years), or a
+    // 2-byte id (< 16384) with a 6-byte stamp (< 2^42 µs, 50.9 days).
+    assert_eq!(frames_for(127, (1 << 49) - 1), (121, 2));
+    assert_eq!(frames_for(16_383, (1 << 42) - 1), (121, 2));
+    // One byte more is a third fragment (with the CRC-32C these were still two).
+    assert_eq!(frames_for(128, 1 << 42), (122, 3));
+    assert_eq!(frames_for(16_383, (1 << 49) - 1), (122, 3));
+    assert_eq!(frames_for(0, 1 << 49), (122, 3));
+    assert_eq!(
+        codec::fragments_for(MessageKind::VisionExpert, 121),
+        2,
+        "121 + 5 = 126 = 2 × 63"
+    );
+    assert_eq!(codec::fragments_for(MessageKind::VisionExpert, 122), 3);
 }
 
 #[test]
 fn unknown_and_extended_ids_are_rejected() {
     assert_eq!(one(&fd(0x7FF, &[0; 8])), Err(WireError::UnknownId));
     assert_eq!(one(&fd(0x000, &[])), Err(WireError::UnknownId));
-    let ext = Frame::new(u32::from(ids::SYNC), true, true, true, &[0; 12]).unwrap();
+    let ext = Frame::new(u32::from(ids::SYNC), true, true, true, &[0; 20]).unwrap();
     assert_eq!(one(&ext), Err(WireError::UnknownId));
+    assert_eq!(one_verified(&ext), Err(WireError::UnknownId));
 }
 
 #[test]
 fn truncated_and_oversized_frames_are_bad_length() {
+    // Framing only: a bus monitor, except where noted (the lengths are checked before the MAC).
     let js = encode_frames(&Message::JointState(joint_state(Arm::Remote)), 0).unwrap()[0];
     assert_eq!(
         one(&fd(js.id() as u16, &js.data()[..48])),
         Err(WireError::BadLength)
     );
-    let sync = encode_frames(
+    let sync = signed(
         &Message::Sync(Sync {
             tick: 1,
             time_us: 2,
         }),
         0,
-    )
-    .unwrap()[0];
-    let mut long = [0u8; 20];
-    long[..16].copy_from_slice(sync.data());
-    assert_eq!(one(&fd(ids::SYNC, &long)), Err(WireError::BadLength));
+    )[0];
+    assert_eq!(sync.data().len(), 20);
+    // The next FD length up, the pre-authentication 16-byte frame, a classic 8 bytes: all
+    // rejected by length before the verifier is asked.
+    let mut long = [0u8; 24];
+    long[..20].copy_from_slice(sync.data());
+    let mut r = verified::<1>();
+    for data in [&long[..], &sync.data()[..16], &sync.data()[..8]] {
+        assert_eq!(one(&fd(ids::SYNC, data)), Err(WireError::BadLength));
+        assert_eq!(r.push(&fd(ids::SYNC, data), 0), Err(WireError::BadLength));
+    }
     assert_eq!(
-        one(&fd(ids::SYNC, &sync.data()[..8])),
-        Err(WireError::BadLength)
+        r.verifier().counters().rejected(),
+        0,
+        "never reached the MAC"
     );
+    assert_eq!(r.push(&sync, 0).map(|m| m.is_some()), Ok(true));
     // A postcard message cut short.
     let tel = encode_frames(&samples()[1], 0).unwrap()[0];
     assert_eq!(
         one(&fd(ids::TELEMETRY, &tel.data()[..24])),
         Err(WireError::BadLength)
     );
-    // Zero padding beyond the smallest FD length.
+    // Zero padding beyond the smallest length (`[postcard][zeros][trailer]`, valid MAC, 12
+    // bytes where 6 do): the controller rejects it after the MAC.
     let commit = pc(&TableCommit { version: 9 }).unwrap();
-    let mut padded = [0u8; 12];
-    padded[..commit.len()].copy_from_slice(&commit);
+    let mut body = commit.clone();
+    body.resize(12 - TRAILER_LEN, 0);
+    let padded = fd(
+        ids::TABLE_COMMIT,
+        &sealed(&mut signer(), ids::TABLE_COMMIT, &body),
+    );
+    assert_eq!(one_verified(&padded), Err(WireError::BadLength));
+    assert_eq!(one(&padded), Err(WireError::BadLength));
+    // An authenticated single frame shorter than its trailer.
     assert_eq!(
-        one(&fd(ids::TABLE_COMMIT, &padded)),
+        one_verified(&Frame::classic(u32::from(ids::TABLE_COMMIT), &commit).unwrap()),
         Err(WireError::BadLength)
     );
     // An empty fragment, and a non-last fragment shorter than 64 bytes.
     assert_eq!(one(&fd(ids::VISION_EXPERT, &[])), Err(WireError::BadLength));
-    let e = encode_frames(&Message::VisionExpert(expert(1, 0)), 0).unwrap();
+    let e = signed(&Message::VisionExpert(expert(1, 0)), 0);
     assert_eq!(
         one(&fd(ids::VISION_EXPERT, &e[0].data()[..48])),
+        Err(WireError::BadLength)
+    );
+    // A last fragment too short to hold the trailer (header + 4 bytes).
+    let mut last = [0u8; 5];
+    last[0] = e[1].data()[0];
+    let mut r = verified::<1>();
+    assert_eq!(r.push(&e[0], 0), Ok(None));
+    assert_eq!(
+        r.push(&fd(ids::VISION_EXPERT, &last), 0),
         Err(WireError::BadLength)
     );
 }
 
 #[test]
 fn trailing_garbage_is_rejected() {
-    let commit = pc(&TableCommit { version: 9 }).unwrap();
-    let mut data = commit.clone();
+    // An unauthenticated single frame: postcard bytes and one more.
+    let nack = pc(&TableNack {
+        version: 9,
+        reason: NackReason::Busy,
+    })
+    .unwrap();
+    let mut data = nack.clone();
     data.push(0x55);
-    let f = Frame::classic(u32::from(ids::TABLE_COMMIT), &data).unwrap();
-    assert_eq!(one(&f), Err(WireError::TrailingBytes));
+    let f = Frame::classic(u32::from(ids::TABLE_NACK), &data).unwrap();
+    assert_eq!(one_verified(&f), Err(WireError::TrailingBytes));
+    // An authenticated one: `[postcard][0x55][trailer]`, behind a valid MAC.
+    let commit = pc(&TableCommit { version: 9 }).unwrap();
+    let mut body = commit.clone();
+    body.push(0x55);
+    let f = frame_of(
+        ids::TABLE_COMMIT,
+        &sealed(&mut signer(), ids::TABLE_COMMIT, &body),
+    );
+    assert_eq!(one_verified(&f), Err(WireError::TrailingBytes));
+}
+
+/// The zero-padding and minimal-length rules of the single frames hold around the trailer:
+/// `[postcard][zero padding][trailer]`, the smallest valid length for postcard + 5 bytes.
+#[test]
+fn padding_and_length_rules_hold_around_the_trailer() {
+    let mut padded_kinds = 0;
+    for m in auth_single_samples() {
+        if framing(m.kind()) != Framing::Single {
+            continue;
+        }
+        let id = m.id();
+        let f = signed(&m, 0)[0];
+        let (body, _) = split_trailer(f.data());
+        let postcard = to_postcard(&m);
+        let n = postcard.len();
+        assert_eq!(f.data().len(), single_len(n + TRAILER_LEN), "{m:?}");
+        assert_eq!(&body[..n], &postcard[..]);
+        assert!(body[n..].iter().all(|&b| b == 0), "zero padding {m:?}");
+        // Non-zero padding between the postcard bytes and the trailer: behind a valid MAC
+        // `TrailingBytes` (without one the bit-flip tests show `Unauthentic`).
+        for i in n..body.len() {
+            let mut b = body.to_vec();
+            b[i] = 1;
+            let g = frame_of(id, &sealed(&mut signer(), id, &b));
+            assert_eq!(one_verified(&g), Err(WireError::TrailingBytes), "{m:?} {i}");
+            padded_kinds += usize::from(i == n);
+        }
+        // Longer than needed, at every longer valid length (zero padding, valid MAC).
+        for &len in FD_LENGTHS.iter().filter(|&&l| l > f.data().len()) {
+            let mut b = postcard.clone();
+            b.resize(len - TRAILER_LEN, 0);
+            let g = frame_of(id, &sealed(&mut signer(), id, &b));
+            assert_eq!(one_verified(&g), Err(WireError::BadLength), "{m:?} {len}");
+            assert_eq!(one(&g), Err(WireError::BadLength), "{m:?} {len}");
+        }
+        // The frame as it was before authentication (no trailer): not accepted.
+        let mut old = postcard.clone();
+        old.resize(single_len(n), 0);
+        let want = if old.len() < TRAILER_LEN {
+            WireError::BadLength
+        } else {
+            WireError::Unauthentic
+        };
+        assert_eq!(one_verified(&frame_of(id, &old)), Err(want), "{m:?}");
+    }
+    // VisionFrameEnd, VisionRemove, VisionClear, TableBegin, TableChunk have padding;
+    // TableCommit and FreshnessSync fill their classic frame.
+    assert_eq!(padded_kinds, 5);
+
+    // A fragmented message: the last fragment longer than needed, non-zero padding in the
+    // stream, and more fragments than the bytes need, each behind a valid MAC.
+    let e = Message::VisionExpert(expert3());
+    let (stream, _) = stream_of(&signed(&e, 0));
+    assert_eq!(stream.len(), 126);
+    let resigned = |stream: &[u8], count: usize| {
+        let t = signer().sign(ids::VISION_EXPERT, stream).unwrap();
+        decode_all(&fragments(ids::VISION_EXPERT, 0, count, stream, &t))
+    };
+    assert_eq!(resigned(&stream, 3), Ok(Some(e.clone())), "the helper");
+    let mut longer = stream.clone();
+    longer.extend_from_slice(&[0, 0]); // last fragment 8 bytes where 6 do
+    assert_eq!(resigned(&longer, 3), Err(WireError::BadLength));
+    let small = Message::VisionExpert(expert(1, 0));
+    let (stream, _) = stream_of(&signed(&small, 0));
+    assert_eq!(stream.len(), 121, "119 postcard bytes, 2 of padding");
+    let mut dirty = stream.clone();
+    dirty[120] = 0x80;
+    assert_eq!(resigned(&dirty, 2), Err(WireError::TrailingBytes));
+    let mut three = stream.clone();
+    three.resize(126, 0); // 3 fragments where 2 do
+    assert_eq!(resigned(&three, 3), Err(WireError::BadLength));
+    assert_eq!(resigned(&stream, 2), Ok(Some(small)));
+}
+
+/// The postcard bytes of a single-frame message.
+fn to_postcard(m: &Message) -> Vec<u8> {
+    match m {
+        Message::VisionFrameEnd(x) => pc(x),
+        Message::VisionRemove(x) => pc(x),
+        Message::VisionClear(x) => pc(x),
+        Message::TableBegin(x) => pc(x),
+        Message::TableChunk(x) => pc(x),
+        Message::TableCommit(x) => pc(x),
+        Message::FreshnessSync(x) => pc(x),
+        Message::Telemetry(x) => pc(x),
+        Message::GuideTelemetry(x) => pc(x),
+        Message::TableAck(x) => pc(x),
+        Message::TableNack(x) => pc(x),
+        Message::VisionExpert(x) => pc(x),
+        other => panic!("not postcard: {other:?}"),
+    }
+    .unwrap()
 }
 
 #[test]
-fn bad_crc_is_rejected_anywhere_in_the_message() {
-    let frames = encode_frames(&Message::VisionExpert(expert3()), 0).unwrap();
+fn a_flip_anywhere_in_a_fragmented_message_is_unauthentic() {
+    let frames = signed(&Message::VisionExpert(expert3()), 0);
     assert_eq!(frames.len(), 3);
     for (fi, bi) in [(0, 10), (1, 1), (1, 63), (2, 1)] {
         let mut fs = frames.clone();
         fs[fi].data_mut()[bi] ^= 0x40;
         assert_eq!(
             decode_all(&fs),
-            Err(WireError::BadCrc),
+            Err(WireError::Unauthentic),
             "frame {fi} byte {bi}"
         );
     }
-    // The CRC field itself.
-    let mut fs = frames.clone();
-    let last = fs.len() - 1;
-    let n = fs[last].data().len();
-    fs[last].data_mut()[n - 1] ^= 1;
-    assert_eq!(decode_all(&fs), Err(WireError::BadCrc));
+    // The MAC field (where the CRC-32C was) and the freshness byte.
+    for from_end in [1, TRAILER_LEN] {
+        let mut fs = frames.clone();
+        let n = fs[2].data().len();
+        fs[2].data_mut()[n - from_end] ^= 1;
+        assert_eq!(decode_all(&fs), Err(WireError::Unauthentic));
+    }
+    // Every single-bit flip of every fragment of a 2- and a 3-fragment expert: after the
+    // header byte `Unauthentic` (the MAC covers the whole stream and is the trailer), counted
+    // as a MAC failure of VISION_EXPERT; in a header byte (not covered) a fragment error or
+    // a MAC failure, never a message.
+    let slot = secoc::slot(ids::VISION_EXPERT).unwrap();
+    for e in [expert(17, 3), expert3()] {
+        let frames = signed(&Message::VisionExpert(e), 0);
+        for fi in 0..frames.len() {
+            for bit in 0..frames[fi].data().len() * 8 {
+                let mut fs = frames.clone();
+                fs[fi].data_mut()[bit / 8] ^= 1 << (bit % 8);
+                let mut r = verified::<4>();
+                let got = push_all(&mut r, &fs, 0);
+                let v = *r.verifier().counters();
+                if bit >= 8 {
+                    assert_eq!(got, Err(WireError::Unauthentic), "{fi} {bit}");
+                    assert_eq!((v.mac_failed, v.rejected_by_id[slot]), (1, 1));
+                    assert_eq!(r.counters().unauthentic, 1);
+                } else {
+                    assert!(got.is_err(), "header flip {fi} {bit}: {got:?}");
+                }
+                assert_eq!(v.accepted, 0);
+            }
+        }
+    }
 }
 
 /// One sample of each fixed-layout kind and identifier (both arms, every node).
@@ -438,10 +874,15 @@ fn fixed_samples() -> Vec<Message> {
         .collect()
 }
 
-/// What a fixed-layout frame with the given bits flipped (bit `i` = bit `i % 8` of byte
-/// `i / 8`) must be rejected as: `BadCrc`, unless every flip is in the zero padding after
-/// the CRC (only `Sync` has some), which is `TrailingBytes`.
+/// What the controller's reassembler rejects a fixed-layout frame with the given bits
+/// flipped (bit `i` = bit `i % 8` of byte `i / 8`) as: `Unauthentic` for SYNC (its MAC
+/// covers every byte before the trailer, the trailer is the MAC), otherwise `BadCrc`,
+/// unless every flip is in the zero padding after the CRC (Status has 11 bytes of it),
+/// which is `TrailingBytes`.
 fn expected_rejection(kind: MessageKind, bits: &[usize]) -> WireError {
+    if codec::is_authenticated(kind) {
+        return WireError::Unauthentic;
+    }
     let end = layout::crc_at(kind).unwrap() + layout::E2E_CRC_LEN;
     if bits.iter().all(|&b| b / 8 >= end) {
         WireError::TrailingBytes
@@ -450,34 +891,70 @@ fn expected_rejection(kind: MessageKind, bits: &[usize]) -> WireError {
     }
 }
 
+/// The same for a bus monitor, which does not check the trailer: the CRC-16 and the zero
+/// padding still catch flips in SYNC's first 15 bytes; `None` (accepted) when every flip is
+/// in its trailer.
+fn monitor_rejection(kind: MessageKind, bits: &[usize]) -> Option<WireError> {
+    let end = layout::crc_at(kind).unwrap() + layout::E2E_CRC_LEN;
+    let layout_len = layout::fixed_len(kind).unwrap();
+    if bits.iter().any(|&b| b / 8 < end) {
+        Some(WireError::BadCrc)
+    } else if bits.iter().any(|&b| b / 8 < layout_len) {
+        Some(WireError::TrailingBytes)
+    } else {
+        None
+    }
+}
+
 #[test]
 fn a_single_bit_flip_anywhere_in_a_fixed_frame_is_detected() {
     let mut checked = 0;
+    let mut monitor_accepted = 0;
     for m in fixed_samples() {
-        let f = encode_frames(&m, 0).unwrap()[0];
-        let mut r = Reassembler::<1>::default();
-        for bit in 0..f.data().len() * 8 {
+        let f = signed(&m, 0)[0];
+        let bits = f.data().len() * 8;
+        let mut r = verified::<1>();
+        let mut mon = Reassembler::<1>::default();
+        for bit in 0..bits {
             let mut g = f;
             g.data_mut()[bit / 8] ^= 1 << (bit % 8);
             let want = expected_rejection(m.kind(), &[bit]);
             assert_eq!(r.push(&g, 0), Err(want), "{:?} bit {bit}", m.kind());
+            match monitor_rejection(m.kind(), &[bit]) {
+                Some(e) => assert_eq!(mon.push(&g, 0), Err(e), "{:?} bit {bit}", m.kind()),
+                None => {
+                    assert_eq!(mon.push(&g, 0), Ok(Some(m.clone())));
+                    monitor_accepted += 1;
+                }
+            }
             checked += 1;
         }
-        let c = r.counters();
+        let c = *r.counters();
         assert_eq!(c.frames_ok, 0);
-        assert_eq!(
-            c.errors() as usize,
-            f.data().len() * 8,
-            "every flip counted"
-        );
-        // Sync: 12 B of fields and 2 B of CRC caught by the CRC, 2 B of padding by the
-        // zero-padding rule; Status: 1 B of padding; the other layouts are fields and CRC.
-        let padding = f.data().len() - layout::crc_at(m.kind()).unwrap() - 2;
-        assert_eq!(c.trailing_bytes as usize, padding * 8);
-        assert_eq!(c.bad_crc as usize, (f.data().len() - padding) * 8);
+        assert_eq!(c.errors() as usize, bits, "every flip counted");
+        if codec::is_authenticated(m.kind()) {
+            // SYNC: all 20 bytes caught by the MAC, counted by reason and by identifier.
+            assert_eq!(c.unauthentic as usize, bits);
+            let v = r.verifier().counters();
+            assert_eq!(v.mac_failed as usize, bits);
+            assert_eq!(
+                v.rejected_by_id[secoc::slot(m.id()).unwrap()] as usize,
+                bits
+            );
+            // Rejections do not advance the freshness: the frame itself still verifies.
+            assert_eq!(r.push(&f, 0), Ok(Some(m.clone())));
+        } else {
+            // Status: 37 B of fields and CRC caught by the CRC, 11 B of padding by the
+            // zero-padding rule; the other layouts are fields and CRC.
+            let padding = f.data().len() - layout::crc_at(m.kind()).unwrap() - 2;
+            assert_eq!(c.trailing_bytes as usize, padding * 8);
+            assert_eq!(c.bad_crc as usize, (f.data().len() - padding) * 8);
+        }
     }
     // 2 joint states, 2 torque commands, 5 statuses, 1 sync.
-    assert_eq!(checked, 8 * (2 * 64 + 2 * 20 + 5 * 32 + 16));
+    assert_eq!(checked, 8 * (2 * 64 + 2 * 20 + 5 * 48 + 20));
+    // A monitor does not check SYNC's trailer: flips in it alone go unnoticed there.
+    assert_eq!(monitor_accepted, 8 * TRAILER_LEN);
 }
 
 #[test]
@@ -491,6 +968,18 @@ fn fixed_frames_under_another_identifier_fail_the_crc() {
         let moved = fd(ids::STATUS_BASE + u16::from(node.index()), st.data());
         assert_eq!(one(&moved), Err(WireError::BadCrc), "{node:?}");
     }
+    // SYNC (20 bytes with its trailer) under a torque command's identifier (a 20-byte
+    // unauthenticated layout), and back.
+    let sync = signed(&samples()[0], 0)[0];
+    assert_eq!(
+        one_verified(&fd(ids::torque(Arm::Remote), sync.data())),
+        Err(WireError::BadCrc)
+    );
+    let tq = encode_frames(&Message::TorqueCommand(torque(Arm::Remote)), 0).unwrap()[0];
+    assert_eq!(
+        one_verified(&fd(ids::SYNC, tq.data())),
+        Err(WireError::Unauthentic)
+    );
 }
 
 #[test]
@@ -499,15 +988,16 @@ fn every_fault_injector_corruption_of_a_fixed_frame_or_fragment_is_counted() {
     use shared::bus::fault::{FaultConfig, FaultInjector, Probability};
     use shared::bus::loopback::Hub;
     // The lockstep test's protected traffic (SYNC, both joint states, torque commands,
-    // statuses, vision expert fragments), every frame corrupted with 1..=3 flipped bits.
+    // statuses, vision expert fragments), every frame corrupted with 1..=3 flipped bits, into
+    // the controller's reassembler.
     let hub: Hub<2, 64> = Hub::new();
     let mut tx = hub.attach().unwrap();
     let mut cfg = FaultConfig::none(11);
     cfg.rx.corrupt = Probability::ALWAYS;
     cfg.rx.max_flipped_bits = 3;
     let mut rx = FaultInjector::<_>::new(hub.attach().unwrap(), cfg).unwrap();
-    let mut r = Reassembler::<4>::default();
-    let mut enc = Encoder::new();
+    let mut r = verified::<4>();
+    let mut enc = Encoder::with_signer(signer());
     let (mut sent, mut fixed, mut experts) = (0u64, 0u64, 0u64);
     for k in 0..400u32 {
         let mut msgs = fixed_samples();
@@ -537,28 +1027,127 @@ fn every_fault_injector_corruption_of_a_fixed_frame_or_fragment_is_counted() {
     assert_eq!(st.corrupted, sent, "every frame was corrupted");
     let c = r.counters();
     assert_eq!(c.messages_ok, 0);
-    // Each corrupted fixed frame is one error (BadCrc, or TrailingBytes for a flip in SYNC's
-    // padding only). The CRC-32C is per message: a vision expert with both fragments
-    // corrupted is one rejected message, counted at least once (BadCrc, or a fragment error
-    // when a header bit flipped).
+    // Each corrupted unauthenticated fixed frame is one error (BadCrc, or TrailingBytes for
+    // flips in a status's padding only); each SYNC one Unauthentic. The MAC is per message:
+    // a vision expert with both fragments corrupted is one rejected message, counted at
+    // least once (Unauthentic, or a fragment error when a header bit flipped).
     assert!(u64::from(c.errors()) >= fixed + experts, "{c:?}");
+    let v = r.verifier().counters();
+    assert_eq!(v.accepted, 0);
+    assert_eq!(
+        v.mac_failed, c.unauthentic,
+        "every Unauthentic is a MAC failure"
+    );
+    assert!(
+        u64::from(v.rejected_by_id[secoc::slot(ids::SYNC).unwrap()]) == 2 * 400,
+        "two SYNCs per round: {v:?}"
+    );
     println!("{sent} corrupted frames ({fixed} fixed, {experts} experts × 2 fragments): {c:?}");
 }
 
-/// A known limit, pinned so that it is not forgotten: the postcard single-frame messages
-/// carry no end-to-end check (only the fixed layouts and fragmented messages do), so a bit
-/// flip that keeps the postcard encoding valid decodes as another valid message. On CAN the
-/// controller's CRC catches it on the wire; on other transports only the application's own
-/// consistency checks do (the node drops a camera frame whose `VisionFrameEnd` count or stamp
-/// disagrees with its experts).
+/// The authenticated single frames are end-to-end protected by their MAC: it covers the
+/// identifier and every byte before the trailer, so every single-bit flip anywhere in the
+/// frame (postcard bytes, zero padding, freshness byte, MAC) is `Unauthentic` at the
+/// controller, counted by reason and identifier; the frame itself still verifies afterwards.
 #[test]
-fn postcard_single_frames_are_not_end_to_end_protected() {
+fn authenticated_single_frames_are_end_to_end_protected() {
+    let singles: Vec<Message> = auth_single_samples()
+        .into_iter()
+        .filter(|m| framing(m.kind()) == Framing::Single)
+        .collect();
+    let kinds: Vec<MessageKind> = singles.iter().map(Message::kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            MessageKind::VisionFrameEnd,
+            MessageKind::VisionRemove,
+            MessageKind::VisionClear,
+            MessageKind::TableBegin,
+            MessageKind::TableChunk,
+            MessageKind::TableCommit,
+            MessageKind::FreshnessSync,
+        ]
+    );
+    for m in singles {
+        let f = signed(&m, 0)[0];
+        let bits = f.data().len() * 8;
+        let mut r = verified::<1>();
+        for bit in 0..bits {
+            let mut g = f;
+            g.data_mut()[bit / 8] ^= 1 << (bit % 8);
+            assert_eq!(r.push(&g, 0), Err(WireError::Unauthentic), "{m:?} {bit}");
+        }
+        let v = *r.verifier().counters();
+        assert_eq!(r.counters().unauthentic as usize, bits);
+        assert_eq!(
+            (v.mac_failed as usize, v.exhausted, v.unkeyed),
+            (bits, 0, 0)
+        );
+        assert_eq!(
+            v.rejected_by_id[secoc::slot(m.id()).unwrap()] as usize,
+            bits
+        );
+        assert_eq!(r.push(&f, 0), Ok(Some(m.clone())));
+    }
+}
+
+/// A known limit, pinned so that it is not forgotten: the unauthenticated postcard single
+/// frames (controller → host: Telemetry, GuideTelemetry, TableAck, TableNack) carry no
+/// end-to-end check, so a bit flip that keeps the postcard encoding valid decodes as another
+/// valid message. On CAN the controller's CRC catches it on the wire; on other transports
+/// only the application's own consistency checks do. A bus monitor, which does not verify,
+/// has the same limit for the authenticated single frames.
+#[test]
+fn unauthenticated_single_frames_are_not_end_to_end_protected() {
+    let plain: Vec<Message> = samples()
+        .into_iter()
+        .filter(|m| framing(m.kind()) == Framing::Single && !codec::is_authenticated(m.kind()))
+        .collect();
+    let kinds: Vec<MessageKind> = plain.iter().map(Message::kind).collect();
+    assert_eq!(
+        kinds,
+        [
+            MessageKind::Telemetry,
+            MessageKind::GuideTelemetry,
+            MessageKind::TableAck,
+            MessageKind::TableNack,
+        ]
+    );
+    for m in &plain {
+        let f = encode_frames(m, 0).unwrap()[0];
+        let mut other_messages = 0;
+        for bit in 0..f.data().len() * 8 {
+            let mut g = f;
+            g.data_mut()[bit / 8] ^= 1 << (bit % 8);
+            if let Ok(Some(got)) = one_verified(&g) {
+                assert_ne!(&got, m);
+                other_messages += 1;
+            }
+        }
+        assert!(other_messages > 0, "{m:?}");
+    }
+    // The acknowledgement of version 9 becomes one of version 8.
+    let ack = Message::TableAck(TableAck {
+        kind: TableKind::Config,
+        version: 9,
+    });
+    let mut f = encode_frames(&ack, 0).unwrap()[0];
+    f.data_mut()[1] ^= 1;
+    assert_eq!(
+        one_verified(&f),
+        Ok(Some(Message::TableAck(TableAck {
+            kind: TableKind::Config,
+            version: 8,
+        })))
+    );
+    // What the monitor sees of an authenticated frame end with a flipped bit: count 4 → 5,
+    // as before authentication. The controller rejects it.
     let end = Message::VisionFrameEnd(VisionFrameEnd {
         count: 4,
         stamp_us: 33_000,
     });
-    let mut f = encode_frames(&end, 0).unwrap()[0];
-    f.data_mut()[0] ^= 1; // count 4 -> 5
+    let mut f = signed(&end, 0)[0];
+    f.data_mut()[0] ^= 1;
     assert_eq!(
         one(&f),
         Ok(Some(Message::VisionFrameEnd(VisionFrameEnd {
@@ -566,32 +1155,81 @@ fn postcard_single_frames_are_not_end_to_end_protected() {
             stamp_us: 33_000,
         })))
     );
+    assert_eq!(one_verified(&f), Err(WireError::Unauthentic));
 }
 
+/// The MAC is the documented one: AES-128-CMAC over the identifier (2 bytes LE), every byte
+/// before the trailer (for a fragmented message the whole stream after the headers) and the
+/// 12-byte freshness value boot ‖ epoch ‖ counter (u32 LE each), truncated to its 4 leftmost
+/// bytes; the trailer's first byte is the counter's low byte. Computed here with the `cmac`
+/// crate directly.
 #[test]
-fn the_crc_covers_the_identifier() {
-    // VisionExpert is the only fragmented kind today, so no other identifier can carry the
-    // stream; check the definition instead: CRC-32C over id LE ‖ postcard bytes ‖ padding.
-    let frames = encode_frames(&Message::VisionExpert(expert3()), 0).unwrap();
-    let mut stream = Vec::new();
-    for f in &frames[..frames.len() - 1] {
-        stream.extend_from_slice(&f.data()[1..]);
-    }
-    let last = frames.last().unwrap().data();
-    stream.extend_from_slice(&last[1..last.len() - 4]);
-    let crc = u32::from_le_bytes(last[last.len() - 4..].try_into().unwrap());
-    let with_id = |id: u16| {
-        let mut b = id.to_le_bytes().to_vec();
-        b.extend_from_slice(&stream);
-        shared::wire::crc32c(&b)
+fn the_mac_covers_the_identifier_the_bytes_and_the_full_freshness() {
+    use aes::Aes128;
+    use cmac::{Cmac, KeyInit, Mac};
+    let mac = |id: u16, bytes: &[u8], f: Freshness, counter: u32| -> [u8; 4] {
+        let mut m = <Cmac<Aes128> as KeyInit>::new(&KEY.into());
+        m.update(&id.to_le_bytes());
+        m.update(bytes);
+        m.update(&f.boot.to_le_bytes());
+        m.update(&f.epoch.to_le_bytes());
+        m.update(&counter.to_le_bytes());
+        m.finalize().into_bytes()[..4].try_into().unwrap()
     };
-    assert_eq!(crc, with_id(ids::VISION_EXPERT));
-    assert_ne!(crc, with_id(ids::VISION_EXPERT + 1));
+    let fresh = Freshness {
+        boot: 0x0A0B_0C0D,
+        epoch: 3,
+    };
+    let mut s = Signer::new(&key());
+    s.observe(fresh);
+    // Frames first, so the counter has high bits (only its low 8 bits are sent).
+    for _ in 0..300 {
+        s.sign(ids::VISION_EXPERT, b"").unwrap();
+    }
+    let frames = encode_frames_signed(&Message::VisionExpert(expert3()), 0, &mut s).unwrap();
+    assert_eq!(s.counter(ids::VISION_EXPERT), Some(301));
+    let (stream, trailer) = stream_of(&frames);
+    assert_eq!(trailer[0], 301u32 as u8);
+    assert_eq!(trailer[1..], mac(ids::VISION_EXPERT, &stream, fresh, 301));
+    // Not the MAC under another identifier, counter, boot or epoch.
+    assert_ne!(
+        trailer[1..],
+        mac(ids::VISION_EXPERT + 1, &stream, fresh, 301)
+    );
+    assert_ne!(
+        trailer[1..],
+        mac(ids::VISION_EXPERT, &stream, fresh, 301 & 0xFF)
+    );
+    let other_boot = Freshness { boot: 1, ..fresh };
+    assert_ne!(
+        trailer[1..],
+        mac(ids::VISION_EXPERT, &stream, other_boot, 301)
+    );
+    let other_epoch = Freshness { epoch: 4, ..fresh };
+    assert_ne!(
+        trailer[1..],
+        mac(ids::VISION_EXPERT, &stream, other_epoch, 301)
+    );
+    // The same definition for every one-frame kind (SYNC: over its 15-byte layout).
+    let fresh0 = verifier().freshness();
+    for m in auth_single_samples() {
+        let f = signed(&m, 0)[0];
+        let (body, t) = split_trailer(f.data());
+        let counter = if m.kind() == MessageKind::FreshnessSync {
+            0
+        } else {
+            1
+        };
+        assert_eq!(t[0], counter as u8, "{m:?}");
+        assert_eq!(t[1..], mac(m.id(), body, fresh0, counter), "{m:?}");
+    }
 }
 
 #[test]
 fn fragments_out_of_order_missing_and_duplicated() {
-    let fs = encode_frames(&Message::VisionExpert(expert3()), 2).unwrap();
+    // The controller's reassembler: the fragment checks come before the MAC, so none of
+    // these frames reaches the verifier but the one completing the message.
+    let fs = signed(&Message::VisionExpert(expert3()), 2);
     assert_eq!(fs.len(), 3);
     let want = Message::VisionExpert(expert3());
     // Gap: 0, 2.
@@ -599,7 +1237,7 @@ fn fragments_out_of_order_missing_and_duplicated() {
     // Continuation without a start.
     assert_eq!(decode_all(&[fs[1]]), Err(WireError::MissingFragment));
     // Back to an earlier fragment: 0, 1, 0.
-    let mut r = Reassembler::<4>::default();
+    let mut r = verified::<4>();
     for f in &fs[..2] {
         assert_eq!(r.push(f, 0), Ok(None));
     }
@@ -610,7 +1248,7 @@ fn fragments_out_of_order_missing_and_duplicated() {
         "an out-of-order fragment aborts the message"
     );
     // Duplicates are reported and ignored: 0, 0, 1, 1, 2, 2.
-    let mut r = Reassembler::<4>::default();
+    let mut r = verified::<4>();
     let seq = [0, 0, 1, 1, 2, 2];
     let got: Vec<_> = seq.iter().map(|&i| r.push(&fs[i], 0)).collect();
     assert_eq!(got[1], Err(WireError::Duplicate));
@@ -619,11 +1257,15 @@ fn fragments_out_of_order_missing_and_duplicated() {
     assert_eq!(got[5], Err(WireError::Duplicate), "repeat after completion");
     let c = r.counters();
     assert_eq!((c.duplicate, c.messages_ok, c.frames_ok), (3, 1, 3));
+    // A repeated last fragment is a duplicate, not a replay: the verifier saw one frame.
+    let v = r.verifier().counters();
+    assert_eq!((v.accepted, v.rejected()), (1, 0));
 }
 
 #[test]
 fn fragment_count_mismatch_is_out_of_order() {
-    let fs = encode_frames(&Message::VisionExpert(expert3()), 2).unwrap();
+    // Framing only: a bus monitor.
+    let fs = signed(&Message::VisionExpert(expert3()), 2);
     let mut r = Reassembler::<4>::default();
     assert_eq!(r.push(&fs[0], 0), Ok(None));
     let mut f1 = fs[1];
@@ -633,7 +1275,8 @@ fn fragment_count_mismatch_is_out_of_order() {
 
 #[test]
 fn too_many_fragments_is_rejected() {
-    // VisionExpert needs at most 3 fragments: a header announcing 4 is malformed.
+    // Framing only: a bus monitor. VisionExpert needs at most 3 fragments: a header
+    // announcing 4 is malformed.
     let mut data = [0u8; 64];
     data[0] = 0b0000_0011;
     assert_eq!(
@@ -646,15 +1289,18 @@ fn too_many_fragments_is_rejected() {
         one(&fd(ids::VISION_EXPERT, &data)),
         Err(WireError::TooManyFragments)
     );
-    // A message using more fragments than its bytes need is not minimal.
-    let fs = encode_frames(&Message::VisionExpert(expert(1, 0)), 0).unwrap();
+    // A message using more fragments than its bytes need is not minimal (see
+    // `padding_and_length_rules_hold_around_the_trailer`); the encoder uses 2 here.
+    let fs = signed(&Message::VisionExpert(expert(1, 0)), 0);
     assert_eq!(fs.len(), 2);
 }
 
 #[test]
 fn interleaved_messages_on_one_id_and_buffer_full() {
-    let a = encode_frames(&Message::VisionExpert(expert(1, 0)), 1).unwrap();
-    let b = encode_frames(&Message::VisionExpert(expert(2, 1)), 2).unwrap();
+    // Framing only (slots): a bus monitor; what the verifier adds is in
+    // `fragmented_messages_on_one_id_must_complete_in_signing_order`.
+    let a = signed(&Message::VisionExpert(expert(1, 0)), 1);
+    let b = signed(&Message::VisionExpert(expert(2, 1)), 2);
     let mut r = Reassembler::<2>::default();
     assert_eq!(r.push(&a[0], 0), Ok(None));
     assert_eq!(r.push(&b[0], 0), Ok(None));
@@ -674,9 +1320,46 @@ fn interleaved_messages_on_one_id_and_buffer_full() {
     assert_eq!(r.counters().buffer_full, 1);
 }
 
+/// The reassembler keeps several messages of one identifier in flight, but SecOC's freshness
+/// is per identifier and only moves forward: a message that completes after one signed
+/// later than it is behind the accepted counter, exactly like a replay. Pinned: one
+/// sender's fragmented messages must complete in the order they were signed (CAN keeps the
+/// order of one sender's frames on one identifier when it queues them in order).
+#[test]
+fn fragmented_messages_on_one_id_must_complete_in_signing_order() {
+    let mut enc = Encoder::with_signer(signer());
+    let (ea, eb) = (
+        Message::VisionExpert(expert(1, 0)),
+        Message::VisionExpert(expert(2, 1)),
+    );
+    let (mut a, mut b) = (Vec::new(), Vec::new());
+    enc.encode(&ea, &mut |f| a.push(f)).unwrap();
+    enc.encode(&eb, &mut |f| b.push(f)).unwrap();
+    // Interleaved, completing in signing order: both verify.
+    let mut r = verified::<2>();
+    assert_eq!(r.push(&a[0], 0), Ok(None));
+    assert_eq!(r.push(&b[0], 0), Ok(None));
+    assert_eq!(r.push(&a[1], 0), Ok(Some(ea.clone())));
+    assert_eq!(r.push(&b[1], 0), Ok(Some(eb.clone())));
+    // The later one completing first: the earlier one is then rejected.
+    let mut r = verified::<2>();
+    assert_eq!(r.push(&a[0], 0), Ok(None));
+    assert_eq!(r.push(&b[0], 0), Ok(None));
+    assert_eq!(r.push(&b[1], 0), Ok(Some(eb.clone())));
+    assert_eq!(r.push(&a[1], 0), Err(WireError::Unauthentic));
+    assert_eq!(r.verifier().counters().mac_failed, 1);
+    // A monitor takes both in either order.
+    let mut m = Reassembler::<2>::default();
+    for f in [a[0], b[0], b[1]] {
+        m.push(&f, 0).unwrap();
+    }
+    assert_eq!(m.push(&a[1], 0), Ok(Some(ea)));
+}
+
 #[test]
 fn incomplete_messages_time_out() {
-    let a = encode_frames(&Message::VisionExpert(expert(1, 0)), 1).unwrap();
+    // Framing only: a bus monitor.
+    let a = signed(&Message::VisionExpert(expert(1, 0)), 1);
     let mut r = Reassembler::<1>::new(DEFAULT_TIMEOUT_US);
     assert_eq!(r.push(&a[0], 1_000), Ok(None));
     assert_eq!(r.expire(1_000 + DEFAULT_TIMEOUT_US), 0);
@@ -714,24 +1397,23 @@ fn invalid_fields_are_rejected() {
         .copy_from_slice(&layout::TAU_INVALID_RAW.to_le_bytes());
     reseal(&mut t);
     assert_eq!(one(&t), Err(WireError::InvalidField));
-    // Guide index 9 of 8.
+    // Guide index 9 of 8, behind a valid MAC.
     let b = TableBegin {
         kind: TableKind::Guide(9),
         version: 1,
         total_len: 10,
         crc32: 0,
     };
-    let bytes = pc(&b).unwrap();
-    let f = if bytes.len() <= 8 {
-        Frame::classic(u32::from(ids::TABLE_BEGIN), &bytes).unwrap()
-    } else {
-        let mut p = vec![0u8; shared::frame::fd_padded_len(bytes.len()).unwrap()];
-        p[..bytes.len()].copy_from_slice(&bytes);
-        fd(ids::TABLE_BEGIN, &p)
-    };
+    let mut bytes = pc(&b).unwrap();
+    bytes.resize(single_len(bytes.len() + TRAILER_LEN) - TRAILER_LEN, 0);
+    let f = frame_of(
+        ids::TABLE_BEGIN,
+        &sealed(&mut signer(), ids::TABLE_BEGIN, &bytes),
+    );
+    assert_eq!(one_verified(&f), Err(WireError::InvalidField));
     assert_eq!(one(&f), Err(WireError::InvalidField));
     assert_eq!(
-        encode_frames(&Message::TableBegin(b), 0).unwrap_err(),
+        encode_frames_signed(&Message::TableBegin(b), 0, &mut signer()).unwrap_err(),
         WireError::InvalidField
     );
 }
@@ -754,15 +1436,21 @@ fn non_finite_floats_are_rejected_both_ways() {
         encode_frames(&Message::TorqueCommand(t), 0).unwrap_err(),
         WireError::NonFinite
     );
-    // In a postcard message, behind a valid CRC.
+    // In a postcard message: the encoder refuses it, and the decoder rejects it behind a
+    // valid MAC.
     let mut e = expert(3, 0);
     e.cov_upper[20] = f32::NAN;
     let bytes = pc(&e).unwrap();
     assert!(bytes.len() > 64);
     assert_eq!(
-        encode_frames(&Message::VisionExpert(e), 0).unwrap_err(),
+        encode_frames_signed(&Message::VisionExpert(e), 0, &mut signer()).unwrap_err(),
         WireError::NonFinite
     );
+    let (mut stream, _) = stream_of(&signed(&Message::VisionExpert(expert(3, 0)), 0));
+    stream[..bytes.len()].copy_from_slice(&bytes);
+    let t = signer().sign(ids::VISION_EXPERT, &stream).unwrap();
+    let frames = fragments(ids::VISION_EXPERT, 0, 2, &stream, &t);
+    assert_eq!(decode_all(&frames), Err(WireError::NonFinite));
 }
 
 #[test]
@@ -770,33 +1458,48 @@ fn postcard_garbage_is_a_decode_error() {
     // TableNack with reason tag 99.
     let f = Frame::classic(u32::from(ids::TABLE_NACK), &[9, 99]).unwrap();
     assert_eq!(one(&f), Err(WireError::Decode));
+    // TableBegin with table kind tag 9, behind a valid MAC.
+    let body = [9, 0, 1, 10, 0, 0, 0];
+    let f = frame_of(
+        ids::TABLE_BEGIN,
+        &sealed(&mut signer(), ids::TABLE_BEGIN, &body),
+    );
+    assert_eq!(one_verified(&f), Err(WireError::Decode));
 }
 
 #[test]
 fn counters_track_every_outcome() {
-    let mut r = Reassembler::<4>::default();
-    let s = encode_frames(
+    let mut r = verified::<4>();
+    let s = signed(
         &Message::Sync(Sync {
             tick: 1,
             time_us: 1,
         }),
         0,
-    )
-    .unwrap();
+    );
     assert!(r.push(&s[0], 0).unwrap().is_some());
     assert!(r.push(&fd(0x7FE, &[]), 0).is_err());
     assert!(r.push(&fd(ids::SYNC, &[0; 8]), 0).is_err());
+    // The same SYNC again: a replay.
+    assert_eq!(r.push(&s[0], 0), Err(WireError::Unauthentic));
     let c = r.counters();
     assert_eq!(
-        (c.frames_ok, c.messages_ok, c.unknown_id, c.bad_length),
-        (1, 1, 1, 1)
+        (
+            c.frames_ok,
+            c.messages_ok,
+            c.unknown_id,
+            c.bad_length,
+            c.unauthentic
+        ),
+        (1, 1, 1, 1, 1)
     );
-    assert_eq!(c.errors(), 2);
+    assert_eq!(c.errors(), 3);
+    assert_eq!(r.verifier().counters().accepted, 1);
 }
 
 #[test]
 fn encoder_advances_the_counter_of_fragmented_messages() {
-    let mut enc = Encoder::new();
+    let mut enc = Encoder::with_signer(signer());
     let mut frames = Vec::new();
     for i in 0..20u16 {
         enc.encode(&Message::VisionExpert(expert(i, 0)), &mut |f| {
@@ -807,7 +1510,16 @@ fn encoder_advances_the_counter_of_fragmented_messages() {
     let counters: Vec<u8> = frames.iter().step_by(2).map(|f| f.data()[0] >> 4).collect();
     assert_eq!(&counters[..3], &[0, 1, 2]);
     assert_eq!(counters[16], 0, "wraps at 16");
-    let mut r = Reassembler::<4>::default();
+    // And the freshness counter per signed message: the freshness byte of the last fragments.
+    let fv: Vec<u8> = frames
+        .iter()
+        .skip(1)
+        .step_by(2)
+        .map(|f| f.data()[f.data().len() - TRAILER_LEN])
+        .collect();
+    assert_eq!(fv, (1..=20).collect::<Vec<u8>>());
+    assert_eq!(enc.signer().counter(ids::VISION_EXPERT), Some(20));
+    let mut r = verified::<4>();
     let n = frames
         .iter()
         .filter(|f| matches!(r.push(f, 0), Ok(Some(_))))
@@ -891,13 +1603,26 @@ fn a_table_upload_crosses_the_bus() {
     let mut bytes = vec![0u8; table::TRAJECTORY_TABLE_MAX_LEN];
     let n = table::encode_table(&t, &mut bytes).unwrap();
     let bytes = &bytes[..n];
-    let mut enc = Encoder::new();
+    // The host signs the upload, the controller verifies it.
+    let mut enc = Encoder::with_signer(signer());
     let mut frames = Vec::new();
     for m in table::upload(TableKind::Trajectory, 11, bytes).unwrap() {
         enc.encode(&m, &mut |f| frames.push(f)).unwrap();
     }
     assert_eq!(frames.len(), 2 + n.div_ceil(TABLE_CHUNK_LEN));
-    let mut r = Reassembler::<4>::default();
+    assert_eq!(frames.len(), 2 + 143, "7425 bytes in chunks of 52");
+    // Every chunk but the last fills its frame: 7 bytes of header, 52 of data, the trailer.
+    assert!(
+        frames[1..frames.len() - 2]
+            .iter()
+            .all(|f| f.data().len() == 64)
+    );
+    assert_eq!(
+        enc.signer().counter(ids::TABLE_CHUNK),
+        Some(143),
+        "one freshness value per chunk"
+    );
+    let mut r = verified::<4>();
     let mut rx = Box::new(TableReceiver::<{ table::TRAJECTORY_TABLE_MAX_LEN }>::new());
     let mut acked = None;
     for f in &frames {
@@ -921,6 +1646,7 @@ fn a_table_upload_crosses_the_bus() {
             version: 11
         })
     );
+    assert_eq!(r.verifier().counters().accepted, 145);
 }
 
 #[test]
@@ -1022,13 +1748,15 @@ fn config_sizes_are_the_documented_ones() {
     ] {
         assert!(table::max_len(kind) <= table::RECEIVER_CAPACITY, "{kind:?}");
     }
-    // Upload: begin + 7 chunks + commit, for the default and the largest configuration.
-    for c in [Config::default(), worst] {
+    // Upload: begin + chunks of 52 bytes + commit: 7 chunks for the default configuration
+    // (364 = 7 × 52), 8 for the largest (368).
+    for (c, chunks) in [(Config::default(), 7), (worst, 8)] {
         let bytes = config_bytes(&c);
         let msgs: Vec<Message> = table::upload(TableKind::Config, 1, &bytes)
             .unwrap()
             .collect();
-        assert_eq!(msgs.len(), 9);
+        assert_eq!(msgs.len(), 2 + chunks);
+        assert_eq!(chunks, bytes.len().div_ceil(TABLE_CHUNK_LEN));
     }
 }
 
@@ -1036,15 +1764,17 @@ fn config_sizes_are_the_documented_ones() {
 fn a_config_upload_crosses_the_bus_and_applies() {
     let want = config();
     let bytes = config_bytes(&want);
-    let mut enc = Encoder::new();
+    // The host signs the upload, the controller verifies it.
+    let mut enc = Encoder::with_signer(signer());
     let mut frames = Vec::new();
     for m in table::upload(TableKind::Config, 4, &bytes).unwrap() {
         enc.encode(&m, &mut |f| frames.push(f)).unwrap();
     }
     let lens: Vec<(usize, bool)> = frames.iter().map(|f| (f.data().len(), f.is_fd())).collect();
     println!("config upload ({} B): frames {lens:?}", bytes.len());
+    assert_eq!(frames.len(), 2 + bytes.len().div_ceil(TABLE_CHUNK_LEN));
     assert_eq!(frames.len(), 9);
-    let mut r = Reassembler::<4>::default();
+    let mut r = verified::<4>();
     let mut rx = Box::new(ControllerTableReceiver::new());
     let mut applied = None;
     for f in &frames {
@@ -1253,18 +1983,22 @@ fn decode_config_rejects_malformed_and_invalid_bytes() {
 
 // ---- DBC fixture ----
 
+/// The freshness the DBC fixture's SYNC frames are signed for.
+const DBC_FRESHNESS: Freshness = Freshness {
+    boot: 0x0A0B_0C0D,
+    epoch: 3,
+};
+
 /// Writes `shared/tests/data/dbc_frames.json`: frames encoded by this codec with the signal
 /// values `tests/reference/check_dbc.py` must decode from them with `cantools` and docs/vf.dbc.
+/// The SYNC frames are signed with [`KEY`] for [`DBC_FRESHNESS`] at counters above 256 (only
+/// the low byte is sent); their entries carry key, boot, epoch and the full counter, so the
+/// script can recompute the MAC independently.
 #[test]
 fn write_dbc_fixture() {
     use serde_json::{Map, Value, json};
     let mut cases = Vec::new();
-    let hex = |f: &Frame| {
-        f.data()
-            .iter()
-            .map(|b| format!("{b:02x}"))
-            .collect::<String>()
-    };
+    let hex = |f: &Frame| hex_bytes(f.data());
     let arrays = |sig: &mut Map<String, Value>, name: &str, xs: &[f32]| {
         for (i, x) in xs.iter().enumerate() {
             sig.insert(format!("{name}{i}"), json!(f64::from(*x)));
@@ -1289,13 +2023,43 @@ fn write_dbc_fixture() {
             msgs.push(m);
         }
     }
+    // The sender, and the controller in that boot and epoch: 300 SYNCs first.
+    let mut signer = Signer::new(&key());
+    signer.observe(DBC_FRESHNESS);
+    let mut v = Verifier::new(Some(&key()), DBC_FRESHNESS.boot);
+    for _ in 0..DBC_FRESHNESS.epoch {
+        v.new_epoch();
+    }
+    let mut ctl = Reassembler::<1, Verifier>::with_verifier(DEFAULT_TIMEOUT_US, v);
+    for tick in 0..300 {
+        let m = Message::Sync(Sync { tick, time_us: 0 });
+        let f = encode_frames_signed(&m, 0, &mut signer).unwrap()[0];
+        assert_eq!(ctl.push(&f, 0), Ok(Some(m)));
+    }
     for m in msgs {
-        let f = encode_frames(&m, 0).unwrap()[0];
+        let f = encode_frames_signed(&m, 0, &mut signer).unwrap()[0];
+        // The fixture decodes (and its SYNC verifies); torques arrive quantised.
+        assert!(matches!(ctl.push(&f, 0), Ok(Some(_))), "{m:?}");
         let mut sig = Map::new();
+        let mut auth = None;
         match &m {
             Message::Sync(s) => {
                 sig.insert("tick".into(), json!(s.tick));
                 sig.insert("time_us".into(), json!(s.time_us));
+                // The trailer: the counter's low byte, the MAC's 4 bytes as a big-endian u32.
+                let d = f.data();
+                let counter = signer.counter(ids::SYNC).unwrap();
+                assert!(counter > 300);
+                assert_eq!(d[layout::SYNC_LEN], counter as u8);
+                sig.insert("fv".into(), json!(d[layout::SYNC_LEN]));
+                let mac = u32::from_be_bytes(d[layout::SYNC_LEN + 1..].try_into().unwrap());
+                sig.insert("mac".into(), json!(mac));
+                auth = Some(json!({
+                    "key": hex_bytes(&KEY),
+                    "boot": DBC_FRESHNESS.boot,
+                    "epoch": DBC_FRESHNESS.epoch,
+                    "counter": counter,
+                }));
             }
             Message::JointState(s) => {
                 sig.insert("tick".into(), json!(s.tick));
@@ -1326,13 +2090,19 @@ fn write_dbc_fixture() {
                 sig.insert("boot".into(), json!(s.boot));
                 sig.insert("safe_reasons".into(), json!(s.safe_reasons));
                 sig.insert("heartbeat_lost".into(), json!(s.heartbeat_lost));
+                sig.insert("epoch".into(), json!(s.epoch));
+                sig.insert("key_check".into(), json!(s.key_check));
             }
             _ => unreachable!(),
         }
         let at = layout::crc_at(m.kind()).unwrap();
         let crc = u16::from_le_bytes([f.data()[at], f.data()[at + 1]]);
         sig.insert("crc".into(), json!(crc));
-        cases.push(json!({ "id": f.id(), "fd": f.is_fd(), "data": hex(&f), "signals": sig }));
+        let mut case = json!({ "id": f.id(), "fd": f.is_fd(), "data": hex(&f), "signals": sig });
+        if let Some(a) = auth {
+            case["secoc"] = a;
+        }
+        cases.push(case);
     }
     let text = serde_json::to_string_pretty(&json!({ "frames": cases })).unwrap() + "\n";
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/tests/data/dbc_frames.json");
@@ -1340,6 +2110,10 @@ fn write_dbc_fixture() {
     if std::fs::read_to_string(path).ok().as_deref() != Some(text.as_str()) {
         std::fs::write(path, text).unwrap();
     }
+}
+
+fn hex_bytes(b: &[u8]) -> String {
+    b.iter().map(|b| format!("{b:02x}")).collect()
 }
 
 // ---- properties ----
@@ -1503,6 +2277,8 @@ fn message() -> impl Strategy<Value = Message> {
                 reason: reasons[r],
             })
         }),
+        (any::<u32>(), any::<u32>())
+            .prop_map(|(boot, epoch)| Message::FreshnessSync(FreshnessSync { boot, epoch })),
     ]
 }
 
@@ -1536,9 +2312,17 @@ proptest! {
 
     #[test]
     fn encode_decode_is_identity(m in message(), counter in any::<u8>()) {
-        let frames = encode_frames(&m, counter).unwrap();
+        // Signed and verified (a FreshnessSync verifies once whatever boot and epoch its
+        // payload names: the MAC is over the controller's own); a monitor decodes it too.
+        let frames = signed(&m, counter);
         prop_assert!(frames.len() <= codec::MAX_FRAGMENTS);
-        prop_assert_eq!(decode_all(&frames), Ok(Some(m)));
+        prop_assert_eq!(decode_all(&frames), Ok(Some(m.clone())));
+        prop_assert_eq!(decode_monitor(&frames), Ok(Some(m.clone())));
+        if codec::is_authenticated(m.kind()) {
+            prop_assert_eq!(encode_frames(&m, counter), Err(WireError::Encode));
+        } else {
+            prop_assert_eq!(encode_frames(&m, counter), Ok(frames));
+        }
     }
 
     #[test]
@@ -1555,7 +2339,8 @@ proptest! {
 
     #[test]
     fn mutated_fragments_never_panic(m in message(), flips in prop::collection::vec((0usize..4, 0usize..64, any::<u8>()), 1..6)) {
-        let mut frames = encode_frames(&m, 3).unwrap();
+        let original = signed(&m, 3);
+        let mut frames = original.clone();
         for (fi, bi, x) in flips {
             let n = frames.len();
             let f = &mut frames[fi % n];
@@ -1564,7 +2349,17 @@ proptest! {
                 f.data_mut()[bi % len] ^= x;
             }
         }
-        let _ = decode_all(&frames);
+        let _ = decode_monitor(&frames);
+        // The controller takes no other message of an authenticated kind than the one signed
+        // (a 2^-32 forgery aside); the fragment headers are not authenticated, so a mutation
+        // of them alone may still deliver that one.
+        let got = decode_all(&frames);
+        if codec::is_authenticated(m.kind())
+            && frames != original
+            && let Ok(Some(other)) = &got
+        {
+            prop_assert_eq!(other, &m);
+        }
     }
 
     #[test]
@@ -1572,7 +2367,7 @@ proptest! {
         m in fixed_message(),
         picks in prop::collection::vec(any::<prop::sample::Index>(), 1..=3),
     ) {
-        let f = encode_frames(&m, 0).unwrap()[0];
+        let f = signed(&m, 0)[0];
         let bits_len = f.data().len() * 8;
         let mut bits: Vec<usize> = picks.iter().map(|i| i.index(bits_len)).collect();
         bits.sort_unstable();
@@ -1581,7 +2376,11 @@ proptest! {
         for &b in &bits {
             g.data_mut()[b / 8] ^= 1 << (b % 8);
         }
-        prop_assert_eq!(one(&g), Err(expected_rejection(m.kind(), &bits)), "bits {:?}", bits);
+        prop_assert_eq!(one_verified(&g), Err(expected_rejection(m.kind(), &bits)), "bits {:?}", bits);
+        match monitor_rejection(m.kind(), &bits) {
+            Some(e) => prop_assert_eq!(one(&g), Err(e), "bits {:?}", &bits),
+            None => prop_assert_eq!(one(&g), Ok(Some(m.clone())), "bits {:?}", &bits),
+        }
     }
 
     #[test]
@@ -1593,7 +2392,7 @@ proptest! {
         ]),
     ) {
         let m = TorqueCommand { arm, tick: 1, tau, flags: 0 };
-        let got = match decode_all(&encode_frames(&Message::TorqueCommand(m), 0).unwrap()) {
+        let got = match decode_all(&signed(&Message::TorqueCommand(m), 0)) {
             Ok(Some(Message::TorqueCommand(t))) => t,
             other => return Err(TestCaseError::fail(format!("{other:?}"))),
         };
@@ -1669,10 +2468,11 @@ fn write_fuzz_corpus() {
     }
     let dir = concat!(env!("CARGO_MANIFEST_DIR"), "/../fuzz/corpus/frame_decoder");
     std::fs::create_dir_all(dir).unwrap();
+    // The fuzz target decodes like a bus monitor: any key does; these tests' one.
     let mut all = Vec::new();
     for (i, m) in samples().iter().enumerate() {
         let mut one = Vec::new();
-        for f in encode_frames(m, i as u8).unwrap() {
+        for f in signed(m, i as u8) {
             record(&f, 1, &mut one);
         }
         std::fs::write(format!("{dir}/seed-{i:02}-{:03x}", m.id()), &one).unwrap();
@@ -1680,8 +2480,8 @@ fn write_fuzz_corpus() {
     }
     // Everything in one stream, and an interleaved/duplicated fragment stream.
     std::fs::write(format!("{dir}/seed-all"), &all).unwrap();
-    let a = encode_frames(&Message::VisionExpert(expert3()), 1).unwrap();
-    let b = encode_frames(&Message::VisionExpert(expert(4, 0)), 2).unwrap();
+    let a = signed(&Message::VisionExpert(expert3()), 1);
+    let b = signed(&Message::VisionExpert(expert(4, 0)), 2);
     let mut mixed = Vec::new();
     for f in [a[0], b[0], a[1], a[1], b[1], a[2], a[2]] {
         record(&f, 0, &mut mixed);
@@ -1689,7 +2489,7 @@ fn write_fuzz_corpus() {
     std::fs::write(format!("{dir}/seed-mixed"), &mixed).unwrap();
     // A whole configuration upload.
     let mut up = Vec::new();
-    let mut enc = Encoder::new();
+    let mut enc = Encoder::with_signer(signer());
     for m in table::upload(TableKind::Config, 2, &config_bytes(&config())).unwrap() {
         enc.encode(&m, &mut |f| record(&f, 0, &mut up)).unwrap();
     }
