@@ -13,8 +13,8 @@ use proptest::prelude::*;
 use shared::config::{Config, FixtureEnable, GuideWeighting};
 use shared::frame::{FD_LENGTHS, Frame, MAX_CLASSIC_LEN};
 use shared::wire::codec::{
-    self, DEFAULT_TIMEOUT_US, FRAGMENT_PAYLOAD, Framing, MAX_FRAGMENTS, Reassembler, encode_frames,
-    encode_frames_signed, framing,
+    self, DEFAULT_TIMEOUT_US, FRAGMENT_PAYLOAD, Framing, MAX_FRAGMENTS, Reassembler, decode_single,
+    decode_single_verified, encode_frames, encode_frames_signed, framing,
 };
 use shared::wire::ids::{self, Arm, MessageKind, NodeRole};
 use shared::wire::messages::*;
@@ -1527,6 +1527,453 @@ fn encoder_advances_the_counter_of_fragmented_messages() {
     assert_eq!(n, 20);
 }
 
+// ---- authentication (shared::wire::secoc through the codec) ----
+
+#[test]
+fn every_authenticated_kind_round_trips_signed_and_verified() {
+    // One sender and the controller over 300 rounds (past the 8-bit freshness byte's wrap),
+    // every authenticated kind each round; the FreshnessSync last, which starts a new epoch
+    // that the sender then follows (as it would from the controller's next Status).
+    let mut enc = Encoder::with_signer(signer());
+    let mut r = verified::<4>();
+    let mut t = 0;
+    let mut messages = 0;
+    for round in 0..300u32 {
+        for mut m in auth_samples() {
+            if let Message::FreshnessSync(req) = &mut m {
+                if round % 50 != 49 {
+                    continue;
+                }
+                let f = r.verifier().freshness();
+                (req.boot, req.epoch) = (f.boot, f.epoch);
+            }
+            let mut frames = Vec::new();
+            enc.encode(&m, &mut |f| frames.push(f)).unwrap();
+            let last = frames.last().unwrap().data();
+            let counter = enc.signer().counter(m.id()).unwrap();
+            assert_eq!(last[last.len() - TRAILER_LEN], counter as u8, "{m:?}");
+            assert_eq!(push_all(&mut r, &frames, t), Ok(Some(m.clone())), "{m:?}");
+            t += 1_000;
+            messages += 1;
+            if let Message::FreshnessSync(req) = m {
+                let now = r.verifier().freshness();
+                assert_eq!((now.boot, now.epoch), (req.boot, req.epoch + 1));
+                assert!(enc.signer_mut().observe(now));
+            }
+        }
+    }
+    let v = *r.verifier().counters();
+    assert_eq!((v.accepted, v.rejected(), v.resyncs), (messages, 0, 6));
+    assert_eq!(r.verifier().freshness().epoch, 6);
+    assert_eq!(r.counters().messages_ok, messages);
+    assert_eq!(r.counters().errors(), 0);
+}
+
+#[test]
+fn forged_stale_and_replayed_frames_are_unauthentic_and_counted() {
+    for m in auth_samples() {
+        if m.kind() == MessageKind::FreshnessSync {
+            continue; // a_freshness_sync_starts_a_new_epoch_once
+        }
+        let id = m.id();
+        let mut r = verified::<4>();
+        let mut t = 0;
+        let mut send = |r: &mut Reassembler<4, Verifier>, frames: &[Frame]| {
+            t += 3 * DEFAULT_TIMEOUT_US; // past the memory of completed messages
+            push_all(r, frames, t)
+        };
+        let here = r.verifier().freshness();
+        // Another key, the all-zero public key among them.
+        for k in [Key::new([0x55; 16]).unwrap(), Key::INSECURE_PUBLIC] {
+            let mut forger = Signer::new(&k);
+            forger.observe(here);
+            let frames = encode_frames_signed(&m, 1, &mut forger).unwrap();
+            assert_eq!(send(&mut r, &frames), Err(WireError::Unauthentic), "{m:?}");
+        }
+        // Another boot (captured before the controller restarted) and another epoch
+        // (captured before a resynchronisation), with the right key.
+        for f in [
+            Freshness {
+                boot: BOOT - 1,
+                ..here
+            },
+            Freshness {
+                boot: BOOT + 1,
+                ..here
+            },
+            Freshness {
+                epoch: here.epoch + 1,
+                ..here
+            },
+        ] {
+            let mut stale = Signer::new(&key());
+            stale.observe(f);
+            let frames = encode_frames_signed(&m, 2, &mut stale).unwrap();
+            assert_eq!(send(&mut r, &frames), Err(WireError::Unauthentic), "{m:?}");
+        }
+        // The genuine sender: verifies once; the same frames again are a replay.
+        let mut s = signer();
+        let first = encode_frames_signed(&m, 3, &mut s).unwrap();
+        assert_eq!(send(&mut r, &first), Ok(Some(m.clone())));
+        assert_eq!(send(&mut r, &first), Err(WireError::Unauthentic), "{m:?}");
+        // An older frame after newer ones (one lost in between is fine).
+        let second = encode_frames_signed(&m, 4, &mut s).unwrap();
+        let third = encode_frames_signed(&m, 5, &mut s).unwrap();
+        assert_eq!(send(&mut r, &third), Ok(Some(m.clone())));
+        assert_eq!(send(&mut r, &second), Err(WireError::Unauthentic), "{m:?}");
+        assert_eq!(send(&mut r, &first), Err(WireError::Unauthentic), "{m:?}");
+        // Counted: 2 forged, 3 stale, 3 replayed; by reason and by identifier.
+        let v = *r.verifier().counters();
+        let slot = secoc::slot(id).unwrap();
+        assert_eq!(
+            (v.accepted, v.mac_failed, v.unkeyed, v.exhausted),
+            (2, 8, 0, 0)
+        );
+        for (i, &n) in v.rejected_by_id.iter().enumerate() {
+            assert_eq!(n, if i == slot { 8 } else { 0 }, "{m:?} slot {i}");
+        }
+        assert_eq!(r.counters().unauthentic, 8);
+        assert_eq!(r.counters().messages_ok, 2);
+    }
+}
+
+#[test]
+fn an_authenticated_frame_under_another_identifier_is_unauthentic() {
+    // The MAC covers the identifier: the bytes and trailer of every authenticated message
+    // fail under every other authenticated identifier, whatever the framing.
+    for m in auth_samples() {
+        let frames = signed(&m, 0);
+        let (body, trailer) = match framing(m.kind()) {
+            Framing::Fragmented(_) => stream_of(&frames),
+            _ => {
+                let (b, t) = split_trailer(frames[0].data());
+                (b.to_vec(), t)
+            }
+        };
+        for other in AUTHENTICATED_IDS {
+            let mut v = verifier();
+            let got = v.verify(other, &body, &trailer);
+            if other == m.id() {
+                assert_eq!(got, Ok(()));
+            } else {
+                assert_eq!(got, Err(WireError::Unauthentic), "{m:?} as {other:#x}");
+                assert_eq!(v.counters().rejected_by_id[secoc::slot(other).unwrap()], 1);
+            }
+        }
+    }
+    // Through the codec: a single frame under another single-frame identifier is rejected
+    // by the MAC before its bytes are parsed; so is the last fragment of an expert.
+    let singles: Vec<Frame> = auth_single_samples()
+        .iter()
+        .filter(|m| framing(m.kind()) == Framing::Single)
+        .map(|m| signed(m, 0)[0])
+        .collect();
+    let expert_last = *signed(&Message::VisionExpert(expert3()), 0).last().unwrap();
+    for f in singles.iter().chain([&expert_last]) {
+        for g in &singles {
+            if g.id() != f.id() {
+                let moved = Frame::new(g.id(), false, f.is_fd(), f.is_fd(), f.data()).unwrap();
+                let mut r = verified::<1>();
+                assert_eq!(r.push(&moved, 0), Err(WireError::Unauthentic));
+                assert_eq!(r.verifier().counters().mac_failed, 1);
+            }
+        }
+    }
+}
+
+#[test]
+fn a_monitor_decodes_signed_traffic_without_the_key() {
+    // A bus monitor (`Reassembler::default()`, `decode_single`) strips the trailer unchecked:
+    // it decodes every authenticated kind whatever key, boot and epoch it was signed for.
+    let mut stranger = Signer::new(&Key::new([0x99; 16]).unwrap());
+    stranger.observe(Freshness { boot: 7, epoch: 9 });
+    let mut mon = Reassembler::<4>::default();
+    let mut n = 0;
+    for m in auth_samples() {
+        let frames = encode_frames_signed(&m, 0, &mut stranger).unwrap();
+        assert_eq!(push_all(&mut mon, &frames, 0), Ok(Some(m.clone())), "{m:?}");
+        n += 1;
+        match framing(m.kind()) {
+            Framing::Fragmented(_) => assert_eq!(decode_single(&frames[0]), Ok(None)),
+            _ => {
+                assert_eq!(decode_single(&frames[0]), Ok(Some(m.clone())));
+                // `decode_single_verified` with the controller's verifier: not this sender's.
+                let mut v = verifier();
+                assert_eq!(
+                    decode_single_verified(&frames[0], &mut v),
+                    Err(WireError::Unauthentic)
+                );
+                let genuine = signed(&m, 0)[0];
+                assert_eq!(decode_single_verified(&genuine, &mut v), Ok(Some(m)));
+            }
+        }
+    }
+    assert_eq!(mon.counters().messages_ok, n);
+    assert_eq!(mon.counters().errors(), 0);
+    // The price: the trailer took the place of the expert's CRC-32C, so a monitor has no
+    // integrity check on a fragmented message any more; a corrupted one decodes.
+    let e = Message::VisionExpert(expert3());
+    let mut fs = signed(&e, 0);
+    fs[1].data_mut()[10] ^= 0x01;
+    match decode_monitor(&fs) {
+        Ok(Some(other)) => assert_ne!(other, e),
+        got => panic!("{got:?}"),
+    }
+    assert_eq!(decode_all(&fs), Err(WireError::Unauthentic));
+}
+
+#[test]
+fn encode_without_a_signer_refuses_authenticated_kinds() {
+    for m in samples() {
+        let mut emitted = 0;
+        let plain = shared::wire::encode(&m, 0, &mut |_| emitted += 1);
+        let mut enc = Encoder::new();
+        let by_encoder = enc.encode(&m, &mut |_| emitted += 1);
+        if codec::is_authenticated(m.kind()) {
+            assert_eq!(plain, Err(WireError::Encode), "{m:?}");
+            assert_eq!(by_encoder, Err(WireError::Encode), "{m:?}");
+            assert_eq!(encode_frames(&m, 0), Err(WireError::Encode), "{m:?}");
+            assert_eq!(emitted, 0, "nothing emitted for {m:?}");
+        } else {
+            assert_eq!(plain, Ok(emitted / 2));
+            assert_eq!(by_encoder, Ok(emitted / 2));
+        }
+    }
+    // A controller without a key rejects every authenticated frame (counted as unkeyed).
+    let mut r =
+        Reassembler::<4, Verifier>::with_verifier(DEFAULT_TIMEOUT_US, Verifier::new(None, BOOT));
+    assert!(!r.verifier().is_keyed());
+    for m in auth_samples() {
+        assert_eq!(
+            push_all(&mut r, &signed(&m, 0), 0),
+            Err(WireError::Unauthentic)
+        );
+    }
+    let v = r.verifier().counters();
+    assert_eq!((v.unkeyed, v.mac_failed, v.accepted), (9, 0, 0));
+    assert!(v.rejected_by_id.iter().all(|&n| n == 1));
+    assert_eq!(r.counters().unauthentic, 9);
+}
+
+#[test]
+fn a_sender_signs_only_once_it_has_heard_the_controllers_status() {
+    // The controller, in epoch 1 after a bus fault of its own.
+    let mut ctl = verified::<4>();
+    ctl.verifier_mut().new_epoch();
+    let here = ctl.verifier().freshness();
+    assert_eq!(
+        here,
+        Freshness {
+            boot: BOOT,
+            epoch: 1
+        }
+    );
+    assert_eq!(ctl.verifier().counters().epochs_started, 1);
+    let clear = Message::VisionClear(VisionClear { stamp_us: 5 });
+    let expert = Message::VisionExpert(expert(3, 0));
+    // A sender that has not heard a Status: NoFreshness, nothing emitted, counters untouched.
+    let mut host = Encoder::with_signer(Signer::new(&key()));
+    let mut out = Vec::new();
+    for m in [&clear, &expert] {
+        assert_eq!(
+            host.encode(m, &mut |f| out.push(f)),
+            Err(WireError::NoFreshness)
+        );
+    }
+    assert!(out.is_empty());
+    assert_eq!(host.signer().counter(ids::VISION_CLEAR), Some(0));
+    assert_eq!(
+        encode_frames_signed(&clear, 0, &mut Signer::new(&key())),
+        Err(WireError::NoFreshness)
+    );
+    // The controller's Status (unauthenticated, sent without a signer) announces its boot,
+    // epoch and key check; the sender checks the key and takes the freshness.
+    let st = Status {
+        boot: here.boot,
+        epoch: here.epoch,
+        key_check: ctl.verifier().key_check(),
+        ..status(NodeRole::Controller)
+    };
+    let st_frame = encode_frames(&Message::Status(st), 0).unwrap()[0];
+    let Ok(Some(Message::Status(heard))) = one(&st_frame) else {
+        panic!("status")
+    };
+    assert_eq!(heard.key_check, host.signer().key_check(), "same key");
+    assert_ne!(
+        heard.key_check,
+        Signer::new(&Key::new([1; 16]).unwrap()).key_check(),
+        "another key shows at the first Status"
+    );
+    assert!(host.signer_mut().observe(Freshness {
+        boot: heard.boot,
+        epoch: heard.epoch,
+    }));
+    assert!(!host.signer_mut().observe(here), "the same freshness again");
+    for m in [&clear, &expert] {
+        out.clear();
+        host.encode(m, &mut |f| out.push(f)).unwrap();
+        assert_eq!(push_all(&mut ctl, &out, 0), Ok(Some(m.clone())));
+    }
+    // The expert was the encoder's first fragmented message: the refused ones did not count.
+    assert_eq!(out[0].data()[0] >> 4, 0);
+    // `forget()` (the controller restarted or is being resynchronised): nothing is signed
+    // until the next Status.
+    host.signer_mut().forget();
+    assert_eq!(host.signer().freshness(), None);
+    assert_eq!(
+        host.encode(&clear, &mut |_| panic!("emitted")),
+        Err(WireError::NoFreshness)
+    );
+}
+
+/// `Signer::forget` is for a controller that restarted or is being resynchronised: the next
+/// `observe` restarts the counters even when it names the same boot and epoch. Pinned: a
+/// sender that forgets although the controller did not restart (say, it missed Status
+/// frames), then observes the same freshness, signs counters again that the controller has
+/// already accepted; the controller rejects its frames (for as many as it had accepted) until
+/// a FreshnessSync starts a new epoch.
+#[test]
+fn a_sender_that_forgets_must_resynchronise() {
+    let mut ctl = verified::<1>();
+    let mut host = signer();
+    let clear = Message::VisionClear(VisionClear { stamp_us: 5 });
+    for _ in 0..300 {
+        let f = encode_frames_signed(&clear, 0, &mut host).unwrap()[0];
+        assert_eq!(ctl.push(&f, 0), Ok(Some(clear.clone())));
+    }
+    host.forget();
+    assert!(host.observe(ctl.verifier().freshness()), "counters restart");
+    assert_eq!(host.counter(ids::VISION_CLEAR), Some(0));
+    for _ in 0..3 {
+        let f = encode_frames_signed(&clear, 0, &mut host).unwrap()[0];
+        assert_eq!(ctl.push(&f, 0), Err(WireError::Unauthentic));
+    }
+    let f = ctl.verifier().freshness();
+    let req = Message::FreshnessSync(FreshnessSync {
+        boot: f.boot,
+        epoch: f.epoch,
+    });
+    let g = encode_frames_signed(&req, 0, &mut host).unwrap()[0];
+    assert_eq!(ctl.push(&g, 0), Ok(Some(req)));
+    assert!(host.observe(ctl.verifier().freshness()));
+    let f = encode_frames_signed(&clear, 0, &mut host).unwrap()[0];
+    assert_eq!(ctl.push(&f, 0), Ok(Some(clear)));
+}
+
+#[test]
+fn a_freshness_sync_starts_a_new_epoch_once() {
+    let mut ctl = verified::<1>();
+    let mut host = signer();
+    let clear = Message::VisionClear(VisionClear { stamp_us: 5 });
+    let send = |ctl: &mut Reassembler<1, Verifier>, host: &mut Signer, m: &Message| {
+        let f = encode_frames_signed(m, 0, host).unwrap()[0];
+        (f, ctl.push(&f, 0))
+    };
+    for _ in 0..3 {
+        assert_eq!(send(&mut ctl, &mut host, &clear).1, Ok(Some(clear.clone())));
+    }
+    let req = Message::FreshnessSync(FreshnessSync {
+        boot: BOOT,
+        epoch: 0,
+    });
+    let (f, got) = send(&mut ctl, &mut host, &req);
+    assert_eq!(got, Ok(Some(req.clone())));
+    assert_eq!(
+        f.data()[f.data().len() - TRAILER_LEN],
+        0,
+        "always counter 0"
+    );
+    assert_eq!(
+        ctl.verifier().freshness(),
+        Freshness {
+            boot: BOOT,
+            epoch: 1
+        }
+    );
+    // Replayed: stale in the epoch it started.
+    assert_eq!(ctl.push(&f, 0), Err(WireError::Unauthentic));
+    // The sender's frames of epoch 0 no longer verify; once it follows epoch 1 (from the
+    // next Status) they do, its counters restarted.
+    assert_eq!(
+        send(&mut ctl, &mut host, &clear).1,
+        Err(WireError::Unauthentic)
+    );
+    assert!(host.observe(ctl.verifier().freshness()));
+    assert_eq!(host.counter(ids::VISION_CLEAR), Some(0));
+    assert_eq!(send(&mut ctl, &mut host, &clear).1, Ok(Some(clear.clone())));
+    // A request whose freshness byte is not 0 is not authentic (a MAC failure).
+    let req1 = Message::FreshnessSync(FreshnessSync {
+        boot: BOOT,
+        epoch: 1,
+    });
+    let mut g = encode_frames_signed(&req1, 0, &mut host).unwrap()[0];
+    let at = g.data().len() - TRAILER_LEN;
+    g.data_mut()[at] = 1;
+    assert_eq!(ctl.push(&g, 0), Err(WireError::Unauthentic));
+    // A request for the previous epoch, from a sender that did not follow.
+    let mut behind = signer();
+    let (_, got) = send(&mut ctl, &mut behind, &req);
+    assert_eq!(got, Err(WireError::Unauthentic));
+    let v = *ctl.verifier().counters();
+    assert_eq!((v.resyncs, v.epochs_started), (1, 0));
+    assert_eq!((v.mac_failed, v.exhausted), (4, 0));
+    let slot = secoc::slot(ids::FRESHNESS_SYNC).unwrap();
+    assert_eq!(v.rejected_by_id[slot], 3);
+    assert_eq!(ctl.verifier().freshness().epoch, 1);
+}
+
+/// Per identifier the controller reconstructs the counter from its 8 low bits: up to 255
+/// lost frames in a row are bridged, 256 or more lose the freshness (every later frame of
+/// that identifier fails) until a FreshnessSync.
+#[test]
+fn the_freshness_window_bridges_255_lost_messages_per_id() {
+    for m in auth_samples() {
+        if m.kind() == MessageKind::FreshnessSync {
+            continue;
+        }
+        let mut enc = Encoder::with_signer(signer());
+        let mut r = verified::<4>();
+        let mut t = 0;
+        let mut send = |enc: &mut Encoder<Signer>, r: &mut Reassembler<4, Verifier>, deliver| {
+            let mut frames = Vec::new();
+            enc.encode(&m, &mut |f| frames.push(f)).unwrap();
+            t += 2 * DEFAULT_TIMEOUT_US;
+            if deliver {
+                push_all(r, &frames, t)
+            } else {
+                Ok(None)
+            }
+        };
+        assert_eq!(send(&mut enc, &mut r, true), Ok(Some(m.clone())));
+        for _ in 0..255 {
+            send(&mut enc, &mut r, false).unwrap();
+        }
+        assert_eq!(send(&mut enc, &mut r, true), Ok(Some(m.clone())), "{m:?}");
+        for _ in 0..256 {
+            send(&mut enc, &mut r, false).unwrap();
+        }
+        for _ in 0..3 {
+            assert_eq!(send(&mut enc, &mut r, true), Err(WireError::Unauthentic));
+        }
+        // Resynchronised: a FreshnessSync, and the sender follows the new epoch.
+        let f = r.verifier().freshness();
+        let req = Message::FreshnessSync(FreshnessSync {
+            boot: f.boot,
+            epoch: f.epoch,
+        });
+        let mut frames = Vec::new();
+        enc.encode(&req, &mut |f| frames.push(f)).unwrap();
+        assert_eq!(
+            push_all(&mut r, &frames, 0),
+            Ok(Some(req)),
+            "a single frame"
+        );
+        assert!(enc.signer_mut().observe(r.verifier().freshness()));
+        assert_eq!(send(&mut enc, &mut r, true), Ok(Some(m.clone())));
+        assert_eq!(r.verifier().counters().mac_failed, 3);
+    }
+}
+
 // ---- tables ----
 
 fn traj(n: usize) -> Vec<TrajectorySample> {
@@ -2282,6 +2729,11 @@ fn message() -> impl Strategy<Value = Message> {
     ]
 }
 
+/// Any message of an authenticated kind.
+fn auth_message() -> impl Strategy<Value = Message> {
+    message().prop_filter("authenticated", |m| codec::is_authenticated(m.kind()))
+}
+
 /// Any fixed-layout message (every arm and node).
 fn fixed_message() -> impl Strategy<Value = Message> {
     message().prop_filter("fixed layout", |m| {
@@ -2440,6 +2892,97 @@ proptest! {
         let bytes = config_bytes(&c);
         prop_assert!(bytes.len() <= table::CONFIG_MAX_LEN);
         prop_assert_eq!(table::decode_config(&bytes), Ok(c));
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    /// Random messages of every authenticated kind, each after `lost` messages of its
+    /// identifier that never arrived (fewer than 256 in a row, so the 8-bit freshness byte
+    /// bridges the gap), all their frames lost or (fragmented) only the first `partial`
+    /// delivered and timed out: every delivered one verifies. A delivered FreshnessSync names
+    /// the controller's freshness and the sender then follows the new epoch.
+    #[test]
+    fn signed_messages_verify_after_fewer_than_256_lost_per_id(
+        steps in prop::collection::vec(
+            (
+                auth_message(),
+                prop_oneof![4 => 0usize..3, 1 => 0usize..=255, 1 => 250usize..=255],
+                0usize..3,
+            ),
+            1..16,
+        ),
+    ) {
+        let mut enc = Encoder::with_signer(signer());
+        let mut r = verified::<4>();
+        let mut t = 0u64;
+        let mut delivered = 0u32;
+        for (mut m, lost, partial) in steps {
+            for _ in 0..lost {
+                let mut frames = Vec::new();
+                enc.encode(&m, &mut |f| frames.push(f)).unwrap();
+                t += DEFAULT_TIMEOUT_US + 1;
+                let some = partial.min(frames.len() - 1);
+                for f in &frames[..some] {
+                    prop_assert_eq!(r.push(f, t), Ok(None));
+                }
+            }
+            if let Message::FreshnessSync(req) = &mut m {
+                let f = r.verifier().freshness();
+                (req.boot, req.epoch) = (f.boot, f.epoch);
+            }
+            let mut frames = Vec::new();
+            enc.encode(&m, &mut |f| frames.push(f)).unwrap();
+            t += DEFAULT_TIMEOUT_US + 1;
+            prop_assert_eq!(push_all(&mut r, &frames, t), Ok(Some(m.clone())), "after {} lost", lost);
+            delivered += 1;
+            if m.kind() == MessageKind::FreshnessSync {
+                enc.signer_mut().observe(r.verifier().freshness());
+            }
+        }
+        let v = *r.verifier().counters();
+        prop_assert_eq!((v.accepted, v.rejected()), (delivered, 0));
+        prop_assert_eq!(r.counters().unauthentic, 0);
+    }
+
+    /// 256 or more lost messages in a row on one identifier: the freshness is lost, that
+    /// message and every later one of the identifier are `Unauthentic`, until a FreshnessSync
+    /// starts a new epoch that the sender follows.
+    #[test]
+    fn a_gap_of_256_or_more_lost_needs_a_resync(
+        m in auth_message().prop_filter("not a resync", |m| m.kind() != MessageKind::FreshnessSync),
+        before in 0usize..300,
+        lost in prop_oneof![256usize..=260, 256usize..2000],
+        after in 1usize..4,
+    ) {
+        let mut enc = Encoder::with_signer(signer());
+        let mut r = verified::<4>();
+        let mut t = 0u64;
+        let mut send = |enc: &mut Encoder<Signer>, r: &mut Reassembler<4, Verifier>, deliver: bool| {
+            let mut frames = Vec::new();
+            enc.encode(&m, &mut |f| frames.push(f)).unwrap();
+            t += DEFAULT_TIMEOUT_US + 1;
+            if deliver { push_all(r, &frames, t) } else { Ok(None) }
+        };
+        for _ in 0..before {
+            prop_assert_eq!(send(&mut enc, &mut r, true), Ok(Some(m.clone())));
+        }
+        for _ in 0..lost {
+            send(&mut enc, &mut r, false).unwrap();
+        }
+        for _ in 0..after {
+            prop_assert_eq!(send(&mut enc, &mut r, true), Err(WireError::Unauthentic));
+        }
+        let f = r.verifier().freshness();
+        let req = Message::FreshnessSync(FreshnessSync { boot: f.boot, epoch: f.epoch });
+        let g = encode_frames_signed(&req, 0, enc.signer_mut()).unwrap();
+        prop_assert_eq!(r.push(&g[0], 0), Ok(Some(req)));
+        prop_assert!(enc.signer_mut().observe(r.verifier().freshness()));
+        prop_assert_eq!(send(&mut enc, &mut r, true), Ok(Some(m.clone())));
+        let v = *r.verifier().counters();
+        prop_assert_eq!((v.mac_failed, v.resyncs), (after as u32, 1));
+        prop_assert_eq!(v.accepted, before as u32 + 2);
     }
 }
 
