@@ -128,9 +128,11 @@ pub const STATUS_FRAME_LEN: usize = layout::STATUS_LEN;
 /// Frame of [`crate::wire::messages::Telemetry`] in the worst case: its 53-byte `MaxSize`
 /// padded to the FD length 64.
 pub const TELEMETRY_FRAME_LEN: usize = 64;
-/// Fragments of one [`crate::wire::messages::VisionExpert`] while `id` < 16384 and
-/// `stamp_us` < 2⁴⁹ (both 64-byte FD frames; the authenticator trailer takes the place of
-/// the CRC-32C, so authentication adds no frame).
+/// Fragments of one [`crate::wire::messages::VisionExpert`] while the varints of `id` and
+/// `stamp_us` take at most 8 bytes together: `id` < 128 with `stamp_us` < 2⁴⁹, or `id` <
+/// 16384 with `stamp_us` < 2⁴² (both 64-byte FD frames). The 5-byte authenticator trailer
+/// takes the place of the 4-byte CRC-32C, so this bound is one byte tighter than before
+/// authentication (ids ≥ 128 with stamps ≥ 2⁴² µs, 50.9 days of camera time, now take three).
 pub const EXPERT_FRAMES: u32 = 2;
 /// Frame length of each expert fragment.
 pub const EXPERT_FRAME_LEN: usize = 64;

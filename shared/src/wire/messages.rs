@@ -121,15 +121,17 @@ pub mod safe_reasons {
 
 /// The 1 kHz tick, controller → all, **in lockstep simulation only** (the simulator drives
 /// time). In real-time operation no SYNC is sent: the [`TorqueCommand`] of tick `k` is the cycle
-/// marker, and the drives sample their joint state on its arrival. Fixed layout, one 16-byte
-/// CAN FD frame.
+/// marker, and the drives sample their joint state on its arrival. Fixed layout of 15 bytes
+/// and the authenticator trailer ([`crate::wire::secoc`]): one 20-byte CAN FD frame.
 ///
 /// | bytes | field |
 /// |---|---|
 /// | 0..4 | `tick` u32 LE |
 /// | 4..12 | `time_us` u64 LE |
 /// | 12..14 | end-to-end CRC-16 LE over the identifier and bytes 0..12 ([`crate::wire::e2e_crc16`]) |
-/// | 14..16 | zero padding (non-zero → `TrailingBytes`) |
+/// | 14 | zero padding (non-zero → `TrailingBytes`) |
+/// | 15 | freshness value: low 8 bits of the sender's SYNC counter |
+/// | 16..20 | MAC: AES-128-CMAC over the identifier, bytes 0..15 and the full freshness value, truncated to 4 bytes (mismatch → `Unauthentic`) |
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
 pub struct Sync {
     /// Controller tick counter (wraps after 49.7 days at 1 kHz).
@@ -254,7 +256,7 @@ impl NodeState {
 }
 
 /// Status / heartbeat, every node, 100 Hz (controller) or 10 Hz (others). Fixed layout,
-/// 32 bytes (31 used). Its identifier is `STATUS_BASE + node`.
+/// 48 bytes (37 used). Its identifier is `STATUS_BASE + node`.
 ///
 /// | bytes | field |
 /// |---|---|
@@ -269,8 +271,10 @@ impl NodeState {
 /// | 22..26 | `boot` u32 LE (the node's boot counter) |
 /// | 26..28 | `safe_reasons` u16 LE ([`safe_reasons`]) |
 /// | 28 | `heartbeat_lost` u8 (bit `n`: node `n`'s heartbeat timed out) |
-/// | 29..31 | end-to-end CRC-16 LE over the identifier and bytes 0..29 ([`crate::wire::e2e_crc16`]) |
-/// | 31 | zero padding (non-zero → `TrailingBytes`) |
+/// | 29..33 | `epoch` u32 LE (the node's freshness epoch, [`crate::wire::secoc`]) |
+/// | 33..35 | `key_check` u16 LE ([`crate::wire::secoc::Key::check`]) |
+/// | 35..37 | end-to-end CRC-16 LE over the identifier and bytes 0..35 ([`crate::wire::e2e_crc16`]) |
+/// | 37..48 | zero padding (non-zero → `TrailingBytes`) |
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
 pub struct Status {
     /// The sending node.
@@ -379,7 +383,9 @@ pub fn u16_to_unit(v: u16) -> f32 {
 }
 
 /// One vision expert: a Gaussian on R³×S³ from the perception PC (seed 000 Alg. 1).
-/// Postcard, fragmented (two FD frames for ids < 16384 and stamps < 2⁴⁹ µs).
+/// Postcard, fragmented: two FD frames while the varints of `id` and `stamp_us` take at most
+/// 8 bytes together (ids < 128 with stamps < 2⁴⁹ µs, or ids < 16384 with stamps < 2⁴² µs),
+/// otherwise three.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize, MaxSize)]
 pub struct VisionExpert {
     /// Tracking identifier of the connector (stable across camera frames).
