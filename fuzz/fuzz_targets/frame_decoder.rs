@@ -7,16 +7,21 @@
 //! not a valid length).
 //!
 //! Oracles: nothing panics; every complete message re-encodes to frames that decode to the
-//! same message; the counters account for every frame.
+//! same message (authenticated kinds signed with the public key: both reassemblers are bus
+//! monitors, they do not verify, so any key and freshness do); the counters account for every
+//! frame.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
 use shared::frame::{FD_LENGTHS, Frame};
 use shared::wire::Reassembler;
-use shared::wire::codec::encode_frames;
+use shared::wire::codec::encode_frames_signed;
+use shared::wire::secoc::{Freshness, Key, Signer};
 
 fuzz_target!(|data: &[u8]| {
     let mut r = Reassembler::<4>::default();
+    let mut signer = Signer::new(&Key::INSECURE_PUBLIC);
+    signer.observe(Freshness::default());
     let mut now_us = 0u64;
     let mut rest = data;
     let mut pushed = 0u32;
@@ -40,7 +45,8 @@ fuzz_target!(|data: &[u8]| {
         };
         pushed += 1;
         if let Ok(Some(msg)) = r.push(&frame, now_us) {
-            let frames = encode_frames(&msg, 7).expect("a decoded message re-encodes");
+            let frames =
+                encode_frames_signed(&msg, 7, &mut signer).expect("a decoded message re-encodes");
             let mut again = Reassembler::<1>::default();
             let mut out = None;
             for f in &frames {
