@@ -115,7 +115,7 @@ impl NodeRole {
     }
 }
 
-/// Tick: [`crate::wire::messages::Sync`], controller → all (lockstep simulation only; in
+/// Tick: [`crate::wire::messages::Sync`], the simulator (host) → all (lockstep simulation only; in
 /// real-time operation the torque command is the cycle marker).
 pub const SYNC: u16 = 0x010;
 /// Torque command of the remote arm; `TORQUE_BASE + arm index`.
@@ -182,7 +182,7 @@ pub const fn status(node: NodeRole) -> u16 {
 macro_rules! message_table {
     ($generator:ident) => {
         $generator! {
-            Sync = SYNC => NodeRole::Controller, fixed;
+            Sync = SYNC => NodeRole::Host, fixed;
             JointState(Arm arm) = JOINT_STATE_BASE => NodeRole::drives_of(arm), fixed;
             TorqueCommand(Arm arm) = TORQUE_BASE => NodeRole::Controller, fixed;
             Status(NodeRole node) = STATUS_BASE => node, fixed;
