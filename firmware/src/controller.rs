@@ -251,13 +251,11 @@ struct Plausible {
 
 impl Plausible {
     fn of(limits: &shared::kinematics::JointLimits<f32>) -> Self {
-        let mut p = Self::default();
-        for i in 0..7 {
-            p.q_lo[i] = limits.position_min[i] - POSITION_MARGIN;
-            p.q_hi[i] = limits.position_max[i] + POSITION_MARGIN;
-            p.dq_max[i] = limits.velocity_max[i] * VELOCITY_FACTOR;
+        Self {
+            q_lo: limits.position_min.map(|q| q - POSITION_MARGIN),
+            q_hi: limits.position_max.map(|q| q + POSITION_MARGIN),
+            dq_max: limits.velocity_max.map(|dq| dq * VELOCITY_FACTOR),
         }
-        p
     }
 
     /// True when `s` is a state the arm can be in: inside the position limits (with
@@ -265,9 +263,13 @@ impl Plausible {
     /// Comparisons are false for NaN, so a non-finite entry fails.
     fn holds(&self, s: &JointState) -> bool {
         let mut ok = true;
-        for i in 0..7 {
-            ok &= s.q[i] >= self.q_lo[i] && s.q[i] <= self.q_hi[i];
-            ok &= s.dq[i] <= self.dq_max[i] && s.dq[i] >= -self.dq_max[i];
+        for ((q, dq), ((lo, hi), dq_max)) in
+            s.q.iter()
+                .zip(&s.dq)
+                .zip(self.q_lo.iter().zip(&self.q_hi).zip(&self.dq_max))
+        {
+            ok &= q >= lo && q <= hi;
+            ok &= *dq <= *dq_max && *dq >= -*dq_max;
         }
         ok
     }
@@ -412,8 +414,12 @@ impl Controller {
         self.arms = [remote, input];
         for (arm, lim) in self.arms.iter().zip(self.torque_limit.iter_mut()) {
             let model = &arm.limits().torque_max;
-            for i in 0..7 {
-                lim[i] = cfg.max_torque[i].min(model[i]).min(self.env.max_torque[i]);
+            for ((l, cfg_max), (model_max, env_max)) in lim
+                .iter_mut()
+                .zip(&cfg.max_torque)
+                .zip(model.iter().zip(&self.env.max_torque))
+            {
+                *l = cfg_max.min(*model_max).min(*env_max);
             }
         }
         self.tank.set_capacity(cfg.tank_capacity);
@@ -581,13 +587,13 @@ impl Controller {
         // 2. Joint states and the watchdog. In co-manipulation the input channel is not
         // watched: there is no input device (`Config::comanipulation`).
         let watched = if cfg.comanipulation { 1 } else { 2 };
-        for (i, js) in [inputs.remote, inputs.input]
+        for (i, ((js, range), ch)) in [inputs.remote, inputs.input]
             .into_iter()
+            .zip(self.plausible.iter())
+            .zip(self.channels.iter_mut())
             .enumerate()
             .take(watched)
         {
-            let range = self.plausible[i];
-            let ch = &mut self.channels[i];
             match js {
                 Some(s) if range.holds(&s) => {
                     ch.last = Some(s);
@@ -719,24 +725,33 @@ impl Controller {
         } else {
             0.0
         };
-        for (i, tgt) in target.iter().enumerate() {
+        // The two arms by value (not `zip` over the arrays' iterators, not indexing): LLVM
+        // then lays out the loop as it did for the constant indices this replaces (zipping the
+        // iterators cost 80 instructions in the M4F's worst tick).
+        let [ch_remote, ch_input] = &mut self.channels;
+        let [lim_remote, lim_input] = &self.torque_limit;
+        for ((tgt, limit), ch) in target
+            .iter()
+            .zip([lim_remote, lim_input])
+            .zip([ch_remote, ch_input])
+        {
             let mut t = SVector::<f32, 7>::from_column_slice(tgt);
             if safety::zero_if_nonfinite(&mut t) {
                 fl |= flags::NONFINITE;
                 self.counters.nonfinite = self.counters.nonfinite.saturating_add(1);
             }
             let mut t: [f32; 7] = t.into();
-            if safety::clamp_torques(&mut t, &self.torque_limit[i]) {
+            if safety::clamp_torques(&mut t, limit) {
                 fl |= flags::TORQUE_CLAMPED;
             }
             let mut limited = [0.0; 7];
-            if safety::rate_limit(&t, &self.channels[i].prev_tau, max_step, &mut limited) {
+            if safety::rate_limit(&t, &ch.prev_tau, max_step, &mut limited) {
                 fl |= flags::RATE_LIMITED;
             }
             // prev_tau is within the limits, so the rate-limited value is too; clamp anyway in
             // case the limits were lowered by a new configuration.
-            safety::clamp_torques(&mut limited, &self.torque_limit[i]);
-            self.channels[i].prev_tau = limited;
+            safety::clamp_torques(&mut limited, limit);
+            ch.prev_tau = limited;
         }
         out.tau_remote = self.channels[0].prev_tau;
         out.tau_input = self.channels[1].prev_tau;
@@ -804,8 +819,8 @@ impl Controller {
         {
             let l = x_ee.log(&mu);
             let mut w = Vector6::zeros();
-            for i in 0..6 {
-                w[i] = cfg.k_pb[i] * l[i];
+            for ((w, k), l) in w.iter_mut().zip(&cfg.k_pb).zip(l.iter()) {
+                *w = k * l;
             }
             tel.mu_pb = Some(mu.to_array());
             tel.traj_t = t;
@@ -819,9 +834,9 @@ impl Controller {
 
         // 5. PoE at wrench level (eq. (16), Σ_VF,j = Σ_j with its translation–rotation blocks
         //    decoupled, see `decouple`).
-        let mut w_vf = match experts_w.len() {
-            0 => Vector6::zeros(),
-            1 => experts_w[0],
+        let mut w_vf = match experts_w.as_slice() {
+            [] => Vector6::zeros(),
+            [w] => *w,
             _ => {
                 // The trajectory's precision Σ_PB⁻¹, kept from the product's own factorisation.
                 let mut p_pb = None;
@@ -877,9 +892,9 @@ impl Controller {
             }
             if g.force.iter().all(|x| x.is_finite()) {
                 tel.w_guides = [g.force.x, g.force.y, g.force.z];
-                for i in 0..3 {
-                    w_vf[i] += g.force[i];
-                }
+                w_vf.x += g.force.x;
+                w_vf.y += g.force.y;
+                w_vf.z += g.force.z;
                 if total_w > 0.0 {
                     *fl |= flags::GUIDES_ACTIVE;
                 }
@@ -988,11 +1003,7 @@ impl Controller {
 #[inline]
 pub fn decouple(c: &Matrix6<f32>) -> Matrix6<f32> {
     let mut d = *c;
-    for i in 0..3 {
-        for j in 3..6 {
-            d[(i, j)] = 0.0;
-            d[(j, i)] = 0.0;
-        }
-    }
+    d.fixed_view_mut::<3, 3>(0, 3).fill(0.0);
+    d.fixed_view_mut::<3, 3>(3, 0).fill(0.0);
     d
 }

@@ -507,7 +507,7 @@ impl GuideLibrary {
             let like = p.cov.cholesky().and_then(|c| {
                 let l = c.l();
                 let y = l.solve_lower_triangular(&d)?;
-                let log_det = 2.0 * (0..3).map(|r| libm::logf(l[(r, r)])).sum::<f32>();
+                let log_det = 2.0 * l.diagonal().iter().map(|&d| libm::logf(d)).sum::<f32>();
                 Some((y.norm_squared(), log_det))
             });
             match like {

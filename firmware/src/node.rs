@@ -416,16 +416,24 @@ impl Node {
                     self.counters.states_stale = self.counters.states_stale.saturating_add(1);
                     return Event::None;
                 }
-                self.last_state_tick[i] = Some(t);
+                if let Some(last) = self.last_state_tick.get_mut(i) {
+                    *last = Some(t);
+                }
                 let ok = s.flags & messages::joint_flags::VALID != 0
                     && s.flags & messages::joint_flags::FAULT == 0;
                 if !ok {
                     self.counters.states_faulty = self.counters.states_faulty.saturating_add(1);
-                    self.drive_fault_hold[i] = DRIVE_FAULT_HOLD_TICKS;
-                    self.pending[i] = None;
+                    if let (Some(h), Some(p)) =
+                        (self.drive_fault_hold.get_mut(i), self.pending.get_mut(i))
+                    {
+                        *h = DRIVE_FAULT_HOLD_TICKS;
+                        *p = None;
+                    }
                     return Event::None;
                 }
-                self.pending[i] = Some((s.tick, JointState { q: s.q, dq: s.dq }));
+                if let Some(p) = self.pending.get_mut(i) {
+                    *p = Some((s.tick, JointState { q: s.q, dq: s.dq }));
+                }
                 // In co-manipulation (seed 001) there is no input device: the remote arm's
                 // state alone completes a tick (`Config::comanipulation`).
                 let comanipulation = self.controller.config().comanipulation;

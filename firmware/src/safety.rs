@@ -25,19 +25,23 @@ pub fn saturate_wrench(w: &mut Vector6<f32>, max_force: f32, max_moment: f32) ->
 /// where a part was within its limit).
 pub fn saturate_wrench_factors(w: &mut Vector6<f32>, max_force: f32, max_moment: f32) -> [f32; 2] {
     let mut factors = [1.0; 2];
-    for (part, (off, max)) in [(0usize, max_force), (3usize, max_moment)]
-        .into_iter()
-        .enumerate()
+    // The contiguous 6-vector as its two 3-vectors: the force part and the moment part.
+    let (parts, _) = w.as_mut_slice().as_chunks_mut::<3>();
+    for ((part, factor), max) in parts
+        .iter_mut()
+        .zip(factors.iter_mut())
+        .zip([max_force, max_moment])
     {
-        let n2 = w[off] * w[off] + w[off + 1] * w[off + 1] + w[off + 2] * w[off + 2];
+        let [a, b, c] = *part;
+        let n2 = a * a + b * b + c * c;
         // The square root only when the part is over its limit: the common case costs a
         // comparison (a NaN part compares false either way, as before).
         if n2 > max * max {
             let k = max / shared::fastmath::sqrtf(n2);
-            for i in off..off + 3 {
-                w[i] *= k;
+            for x in part.iter_mut() {
+                *x *= k;
             }
-            factors[part] = k;
+            *factor = k;
         }
     }
     factors
@@ -96,16 +100,16 @@ pub fn clamp_torques(tau: &mut [f32; 7], limit: &[f32; 7]) -> bool {
 /// any joint was limited.
 pub fn rate_limit(target: &[f32; 7], prev: &[f32; 7], max_step: f32, out: &mut [f32; 7]) -> bool {
     let mut hit = false;
-    for i in 0..7 {
-        let d = target[i] - prev[i];
-        out[i] = if d > max_step {
+    for ((o, &t), &p) in out.iter_mut().zip(target).zip(prev) {
+        let d = t - p;
+        *o = if d > max_step {
             hit = true;
-            prev[i] + max_step
+            p + max_step
         } else if d < -max_step {
             hit = true;
-            prev[i] - max_step
+            p - max_step
         } else {
-            target[i]
+            t
         };
     }
     hit

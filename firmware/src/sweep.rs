@@ -83,7 +83,7 @@ pub struct Scenario {
 
 /// The joint state of the remote arm of `variant` at tick `k`.
 pub fn remote_joints(variant: usize, k: u32) -> JointState {
-    let q0 = Q0[variant % VARIANTS];
+    let q0 = Q0.get(variant % VARIANTS).copied().unwrap_or_default();
     let t = k as f32 * 1e-3;
     let mut q = q0;
     let mut dq = [0.0; 7];
@@ -108,8 +108,8 @@ pub fn input_joints(variant: usize, k: u32) -> JointState {
 fn expert_cov(rng: &mut Rng) -> Matrix6<f32> {
     let sd = [1e-3, 1e-3, 2e-3, 1e-2, 1e-2, 2e-2];
     let mut c = Matrix6::zeros();
-    for i in 0..6 {
-        for j in 0..6 {
+    for (j, (mut col, &sd_j)) in c.column_iter_mut().zip(&sd).enumerate() {
+        for (i, (x, &sd_i)) in col.iter_mut().zip(&sd).enumerate() {
             let rho = if i == j {
                 1.0
             } else if (i < 3) == (j < 3) {
@@ -117,7 +117,7 @@ fn expert_cov(rng: &mut Rng) -> Matrix6<f32> {
             } else {
                 0.05
             };
-            c[(i, j)] = rho * sd[i] * sd[j];
+            *x = rho * sd_i * sd_j;
         }
     }
     c * (1.0 + 0.5 * rng.uniform().abs())
@@ -163,7 +163,10 @@ impl Scenario {
 
         // Trajectory: 64 samples along a 20 cm path whose orientation turns by 0.6 rad; the
         // end effector sits at its start, middle, end or past the end depending on variant.
-        let along = [0.0f32, 0.5, 1.0, 1.2, 0.3, 0.8][variant];
+        let along = [0.0f32, 0.5, 1.0, 1.2, 0.3, 0.8]
+            .get(variant)
+            .copied()
+            .unwrap_or(0.0);
         let dir = Vector3::new(0.6, -0.3, 0.74).normalize();
         let axis = Vector3::new(0.2, 1.0, -0.3).normalize();
         let samples = (0..MAX_TABLE).map(|d| {

@@ -77,13 +77,20 @@ pub fn coupling_and_dissipation(
     let dx = remote.pose.log(&x_in);
     let dv = v_in - remote.twist;
     let mut w = Vector6::zeros();
-    let mut p = [0.0; 2];
-    for i in 0..6 {
-        let damp = cfg.d_couple[i] * dv[i];
-        w[i] = cfg.alpha * (cfg.k_couple[i] * dx[i] + damp);
-        p[i / 3] += cfg.alpha * damp * dv[i];
+    // The damper's power, force part (axes 0–2) and moment part (axes 3–5).
+    let (mut p_force, mut p_moment) = (0.0, 0.0);
+    for (i, ((w_i, (&dv_i, &dx_i)), (&k_i, &d_i))) in w
+        .iter_mut()
+        .zip(dv.iter().zip(dx.iter()))
+        .zip(cfg.k_couple.iter().zip(&cfg.d_couple))
+        .enumerate()
+    {
+        let damp = d_i * dv_i;
+        *w_i = cfg.alpha * (k_i * dx_i + damp);
+        let p = if i < 3 { &mut p_force } else { &mut p_moment };
+        *p += cfg.alpha * damp * dv_i;
     }
-    (w, p)
+    (w, [p_force, p_moment])
 }
 
 /// Eq. (2): the wrench for the input device, `−α Ad_ir w`, mapping a remote-frame wrench at the

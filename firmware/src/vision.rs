@@ -123,7 +123,7 @@ impl ExpertSet {
         let n = self.n();
         // A tracked id (the camera re-sends them every frame), else the first spare slot;
         // `Gaussian::set` leaves the slot unchanged on an error.
-        let (slot, new) = match self.slots[..n].iter().position(|x| x.id == id) {
+        let (slot, new) = match self.as_slice().iter().position(|x| x.id == id) {
             Some(i) => (self.slots.get_mut(i), false),
             None => (self.slots.get_mut(n), true),
         };
@@ -147,7 +147,7 @@ impl ExpertSet {
     /// existed. The last expert takes its place (`swap_remove`).
     pub fn remove(&mut self, id: u16) -> bool {
         let n = self.n();
-        match self.slots[..n].iter().position(|x| x.id == id) {
+        match self.as_slice().iter().position(|x| x.id == id) {
             Some(i) => {
                 // `get`s, not indexing: no bounds-check panic path in the tick.
                 if let Some(&last) = self.slots.get(n.wrapping_sub(1))
@@ -174,7 +174,11 @@ impl ExpertSet {
         let n = self.n();
         let mut kept = 0;
         for i in 0..n {
-            if age_s(now_us, self.slots[i].received_us) <= limit {
+            let young = self
+                .slots
+                .get(i)
+                .is_some_and(|e| age_s(now_us, e.received_us) <= limit);
+            if young {
                 if kept != i
                     && let Some(&e) = self.slots.get(i)
                     && let Some(slot) = self.slots.get_mut(kept)
@@ -207,12 +211,12 @@ pub fn fade(age: f32, cfg: &Config) -> f32 {
 /// The dead zone of eq. (17): shortens the vector `(x, y)` by `min(|(x, y)|, l_dead)`.
 #[inline]
 pub fn dead_zone_xy(v: &mut Tangent<f32>, l_dead: f32) {
-    let tot = shared::fastmath::sqrtf(v[0] * v[0] + v[1] * v[1]);
+    let tot = shared::fastmath::sqrtf(v.x * v.x + v.y * v.y);
     if tot > 0.0 {
         let crop = if tot < l_dead { tot } else { l_dead };
         let k = 1.0 - crop / tot;
-        v[0] *= k;
-        v[1] *= k;
+        v.x *= k;
+        v.y *= k;
     }
 }
 
@@ -222,8 +226,8 @@ pub fn gate(x_ee: &Pose<f32>, mu: &Pose<f32>, cfg: &Config) -> f32 {
     let mut l = x_ee.log(mu);
     dead_zone_xy(&mut l, cfg.l_dead);
     let (ip, iw) = (1.0 / (cfg.l_xyz * cfg.l_xyz), 1.0 / (cfg.l_w * cfg.l_w));
-    let q = ip * (l[0] * l[0] + l[1] * l[1] + l[2] * l[2])
-        + iw * (l[3] * l[3] + l[4] * l[4] + l[5] * l[5]);
+    let [x, y, z, rx, ry, rz]: [f32; 6] = l.into();
+    let q = ip * (x * x + y * y + z * z) + iw * (rx * rx + ry * ry + rz * rz);
     libm::expf(-0.5 * q) + cfg.gamma
 }
 
@@ -278,11 +282,8 @@ pub fn moe(
         let _ = comps.push((*mu, c));
         let _ = weights.push(if h.is_finite() { h } else { 0.0 });
     }
-    let mut init_cov = Matrix6::zeros();
-    for i in 0..3 {
-        init_cov[(i, i)] = cfg.init_var_pos;
-        init_cov[(i + 3, i + 3)] = cfg.init_var_rot;
-    }
+    let (vp, vr) = (cfg.init_var_pos, cfg.init_var_rot);
+    let init_cov = Matrix6::from_diagonal(&Vector6::new(vp, vp, vp, vr, vr, vr));
     let _ = comps.push((*x_ee, init_cov));
     let _ = weights.push(init_gate(x_ee, x_targ, cfg));
 
@@ -301,16 +302,19 @@ pub fn moe(
 /// `P = Σ_VS⁻¹` and a diagonal base stiffness `K = diag(k_vs)`; row 3 (the z / insertion axis)
 /// set to zero when `free_insertion_axis` (§VI-A-a).
 pub fn stiffness(precision: &Matrix6<f32>, cfg: &Config) -> Matrix6<f32> {
-    let mut k = Matrix6::zeros();
-    for i in 0..6 {
-        let s = cfg.eta * (precision[(i, i)] - cfg.kappa);
+    let mut diag = Vector6::zeros();
+    for ((d, &p), &k) in diag
+        .iter_mut()
+        .zip(precision.diagonal().iter())
+        .zip(&cfg.k_vs)
+    {
+        let s = cfg.eta * (p - cfg.kappa);
         let s = if s.is_nan() { 0.0 } else { s.clamp(0.0, 1.0) };
-        k[(i, i)] = cfg.k_vs[i] * s;
+        *d = k * s;
     }
+    let mut k = Matrix6::from_diagonal(&diag);
     if cfg.free_insertion_axis {
-        for j in 0..6 {
-            k[(2, j)] = 0.0;
-        }
+        k.row_mut(2).fill(0.0);
     }
     k
 }
