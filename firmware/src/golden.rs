@@ -78,6 +78,24 @@ pub enum GoldenError {
     TrailingBytes,
 }
 
+impl core::fmt::Display for GoldenError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.write_str(match self {
+            GoldenError::Decode => {
+                "golden scenario: postcard could not decode the header or a record"
+            }
+            GoldenError::BadHeader => "golden scenario: wrong magic or format version",
+            GoldenError::BadConfig => "golden scenario: the controller rejected its configuration",
+            GoldenError::BadTable => {
+                "golden scenario: the controller rejected its trajectory table"
+            }
+            GoldenError::TrailingBytes => "golden scenario: bytes left after the last record",
+        })
+    }
+}
+
+impl core::error::Error for GoldenError {}
+
 /// What a replay produced.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Summary {
@@ -245,4 +263,32 @@ pub fn parse_expected(text: &str) -> Option<(u32, u64)> {
         }
     }
     Some((ticks?, hash?))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn golden_errors_have_distinct_messages() {
+        let all = [
+            GoldenError::Decode,
+            GoldenError::BadHeader,
+            GoldenError::BadConfig,
+            GoldenError::BadTable,
+            GoldenError::TrailingBytes,
+        ];
+        // Exhaustive: a new variant does not compile until it is listed above.
+        for e in &all {
+            match e {
+                GoldenError::Decode
+                | GoldenError::BadHeader
+                | GoldenError::BadConfig
+                | GoldenError::BadTable
+                | GoldenError::TrailingBytes => {}
+            }
+        }
+        let dyns = all.each_ref().map(|e| e as &dyn core::error::Error);
+        crate::testing::assert_distinct_messages(&dyns);
+    }
 }

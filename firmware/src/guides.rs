@@ -91,9 +91,55 @@ pub enum GuideError {
     },
 }
 
+impl core::fmt::Display for GuideError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            GuideError::TooFewSamples => f.write_str(
+                "guide table has fewer than 2 samples (a rail needs a start and an end)",
+            ),
+            GuideError::TooLarge => write!(f, "guide table has more than {GUIDE_CAPACITY} samples"),
+            GuideError::NonFinite { index } => {
+                write!(
+                    f,
+                    "guide table sample {index} holds a NaN or infinite value"
+                )
+            }
+            GuideError::PhaseOutOfRange { index } => {
+                write!(f, "guide table sample {index} has a phase outside [0, 1]")
+            }
+            GuideError::PhaseDecreasing { index } => write!(
+                f,
+                "guide table sample {index} has a phase below that of the sample before it"
+            ),
+            GuideError::ZeroLength => {
+                f.write_str("guide table phases are all equal (the rail has no length)")
+            }
+            GuideError::NotSpd { index } => write!(
+                f,
+                "guide table sample {index} has a covariance that is not positive definite"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for GuideError {}
+
 /// Guide slot index out of `0..MAX_GUIDES`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct BadGuideIndex(pub usize);
+
+impl core::fmt::Display for BadGuideIndex {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        write!(
+            f,
+            "guide slot {} does not exist (slots are 0 to {})",
+            self.0,
+            MAX_GUIDES - 1
+        )
+    }
+}
+
+impl core::error::Error for BadGuideIndex {}
 
 #[derive(Debug, Clone, Copy)]
 struct Knot {
@@ -558,5 +604,54 @@ impl GuideLibrary {
         }
         out.force = total;
         out
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn guide_errors_have_distinct_messages() {
+        let all = [
+            GuideError::TooFewSamples,
+            GuideError::TooLarge,
+            GuideError::NonFinite { index: 3 },
+            GuideError::PhaseOutOfRange { index: 3 },
+            GuideError::PhaseDecreasing { index: 3 },
+            GuideError::ZeroLength,
+            GuideError::NotSpd { index: 3 },
+        ];
+        // Exhaustive: a new variant does not compile until it is listed above.
+        for e in &all {
+            match e {
+                GuideError::TooFewSamples
+                | GuideError::TooLarge
+                | GuideError::NonFinite { .. }
+                | GuideError::PhaseOutOfRange { .. }
+                | GuideError::PhaseDecreasing { .. }
+                | GuideError::ZeroLength
+                | GuideError::NotSpd { .. } => {}
+            }
+        }
+        let dyns = all.each_ref().map(|e| e as &dyn core::error::Error);
+        crate::testing::assert_distinct_messages(&dyns);
+        for e in &all {
+            if let GuideError::NonFinite { .. }
+            | GuideError::PhaseOutOfRange { .. }
+            | GuideError::PhaseDecreasing { .. }
+            | GuideError::NotSpd { .. } = e
+            {
+                let m = crate::testing::message(e);
+                assert!(m.contains("sample 3"), "{m}");
+            }
+        }
+    }
+
+    #[test]
+    fn bad_guide_index_names_the_index() {
+        crate::testing::assert_distinct_messages(&[&BadGuideIndex(9), &BadGuideIndex(12)]);
+        let m = crate::testing::message(&BadGuideIndex(9));
+        assert!(m.contains("slot 9"), "{m}");
     }
 }

@@ -57,4 +57,35 @@ pub mod trajectory;
 pub mod vision;
 
 pub use config::{Config, FixtureEnable, GuideWeighting};
+
 pub use controller::{Controller, Inputs, JointState, Mode, Outputs, VisionInput};
+
+/// What the error types' unit tests share.
+#[cfg(test)]
+mod testing {
+    extern crate std;
+    use std::string::{String, ToString};
+    use std::vec::Vec;
+
+    /// The message of `e` (its `Display`).
+    pub(crate) fn message(e: &dyn core::error::Error) -> String {
+        e.to_string()
+    }
+
+    /// Asserts that every error in `errors` (one per variant) has a non-empty message and
+    /// that no two messages are the same: a log line must tell the variants apart.
+    pub(crate) fn assert_distinct_messages(errors: &[&dyn core::error::Error]) {
+        let messages: Vec<String> = errors.iter().map(|e| e.to_string()).collect();
+        for (i, m) in messages.iter().enumerate() {
+            assert!(
+                !m.trim().is_empty(),
+                "empty message for {:?}",
+                errors.get(i)
+            );
+            assert!(
+                messages.iter().take(i).all(|other| other != m),
+                "two variants print {m:?}"
+            );
+        }
+    }
+}

@@ -48,6 +48,26 @@ pub enum TableError {
     TimesNotIncreasing,
 }
 
+impl core::fmt::Display for TableError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            TableError::Empty => f.write_str("trajectory table has no samples"),
+            TableError::TooLarge => {
+                write!(f, "trajectory table has more than {MAX_TABLE} samples")
+            }
+            // The cause is part of the message (not `source`): a target logs one line.
+            TableError::BadSample { index, error } => {
+                write!(f, "trajectory table sample {index} is invalid: {error}")
+            }
+            TableError::TimesNotIncreasing => {
+                f.write_str("trajectory table times are not finite and strictly increasing")
+            }
+        }
+    }
+}
+
+impl core::error::Error for TableError {}
+
 /// A validated trajectory table.
 #[derive(Debug, Clone, Default)]
 pub struct TrajectoryTable {
@@ -171,4 +191,39 @@ pub fn expert(table: &TrajectoryTable, x_ee: &Pose<f32>) -> Option<(Pose<f32>, M
     let cov = ca * (1.0 - u) + cb * u;
     let t = a.t + (b.t - a.t) * u;
     (mu.is_finite() && cov.iter().all(|c| c.is_finite())).then_some((mu, cov, t))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_errors_have_distinct_messages() {
+        let all = [
+            TableError::Empty,
+            TableError::TooLarge,
+            TableError::BadSample {
+                index: 7,
+                error: MathError::NotPositiveDefinite,
+            },
+            TableError::TimesNotIncreasing,
+        ];
+        // Exhaustive: a new variant does not compile until it is listed above.
+        for e in &all {
+            match e {
+                TableError::Empty
+                | TableError::TooLarge
+                | TableError::BadSample { .. }
+                | TableError::TimesNotIncreasing => {}
+            }
+        }
+        let dyns = all.each_ref().map(|e| e as &dyn core::error::Error);
+        crate::testing::assert_distinct_messages(&dyns);
+        // The offending sample and the cause are named.
+        let m = crate::testing::message(&all[2]);
+        assert!(
+            m.contains("sample 7") && m.contains("positive definite"),
+            "{m}"
+        );
+    }
 }

@@ -50,6 +50,21 @@ pub enum ExpertError {
     Full,
 }
 
+impl core::fmt::Display for ExpertError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            // The cause is part of the message (not `source`): a target logs one line.
+            ExpertError::Invalid(e) => write!(f, "vision expert has an invalid estimate: {e}"),
+            ExpertError::Full => write!(
+                f,
+                "vision expert not added: {MAX_EXPERTS} experts are tracked already"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for ExpertError {}
+
 /// The tracked connector experts, in fixed capacity.
 ///
 /// The slots are allocated once and written in place: a camera frame re-validates and
@@ -323,4 +338,27 @@ pub fn stiffness(precision: &Matrix6<f32>, cfg: &Config) -> Matrix6<f32> {
 pub fn wrench(x_ee: &Pose<f32>, m: &MoeResult, cfg: &Config) -> (Vector6<f32>, Matrix6<f32>) {
     let k = stiffness(&m.gaussian.precision(), cfg);
     (k * x_ee.log(m.gaussian.mean()), k)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn expert_errors_have_distinct_messages() {
+        let all = [
+            ExpertError::Invalid(shared::MathError::NonUnitQuaternion),
+            ExpertError::Full,
+        ];
+        // Exhaustive: a new variant does not compile until it is listed above.
+        for e in &all {
+            match e {
+                ExpertError::Invalid(_) | ExpertError::Full => {}
+            }
+        }
+        let dyns = all.each_ref().map(|e| e as &dyn core::error::Error);
+        crate::testing::assert_distinct_messages(&dyns);
+        let m = crate::testing::message(&all[0]);
+        assert!(m.contains("quaternion"), "{m}");
+    }
 }

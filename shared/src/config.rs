@@ -360,3 +360,46 @@ impl Config {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    extern crate std;
+    use std::string::ToString;
+    use std::vec::Vec;
+
+    use super::*;
+
+    #[test]
+    fn config_errors_have_distinct_messages_naming_the_parameter() {
+        let all = [
+            ConfigError::NonFinite("k_vs"),
+            ConfigError::NotPositive("k_vs"),
+            ConfigError::Negative("k_vs"),
+            ConfigError::BadPose("k_vs"),
+            ConfigError::OutsideEnvelope("k_vs"),
+            ConfigError::Inconsistent("k_vs"),
+        ];
+        // Exhaustive: a new variant does not compile until it is listed above.
+        for e in &all {
+            match e {
+                ConfigError::NonFinite(_)
+                | ConfigError::NotPositive(_)
+                | ConfigError::Negative(_)
+                | ConfigError::BadPose(_)
+                | ConfigError::OutsideEnvelope(_)
+                | ConfigError::Inconsistent(_) => {}
+            }
+        }
+        let messages: Vec<_> = all
+            .iter()
+            .map(|e| (e as &dyn core::error::Error).to_string())
+            .collect();
+        for (i, m) in messages.iter().enumerate() {
+            assert!(m.contains("k_vs"), "{m}");
+            assert!(
+                messages.iter().take(i).all(|o| o != m),
+                "two variants print {m:?}"
+            );
+        }
+    }
+}
