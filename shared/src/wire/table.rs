@@ -387,9 +387,17 @@ impl<const CAP: usize> TableReceiver<CAP> {
             }
             return Err(self.nack(c.version, NackReason::OutOfOrder));
         }
-        let end = self.len.saturating_add(c.bytes.len());
+        let n = c.bytes.len();
+        let end = self.len.saturating_add(n);
         let total = usize::try_from(b.total_len).unwrap_or(usize::MAX);
-        match self.buf.get_mut(self.len..end) {
+        // The destination taken as `n` bytes (not `len..end`, whose length the optimiser
+        // cannot tie to `n` through the saturating add): `copy_from_slice` then has no
+        // length-mismatch panic left (vf-nopanic).
+        match self
+            .buf
+            .get_mut(self.len..)
+            .and_then(|rest| rest.get_mut(..n))
+        {
             Some(d) if end <= total => d.copy_from_slice(&c.bytes),
             _ => return Err(self.nack(c.version, NackReason::TooLong)),
         }
