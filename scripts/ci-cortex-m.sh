@@ -2,7 +2,9 @@
 # CI check of the Cortex-M4F image (called by .ci/run):
 #   1. builds target/deploy/mps2-an386/ (scripts/deploy-build.sh), which runs the golden
 #      scenario under `qemu-system-arm -M mps2-an386 -semihosting-config enable=on,target=native
-#      -icount shift=0` and links the no-panic image (the build fails if a panic path survives);
+#      -icount shift=0` and links the no-panic image (the build fails if a panic path survives
+#      in the tick, the upload decoders or the CAN node: firmware/cortex-m/src/nopanic.rs;
+#      the call sites are then in target/deploy/mps2-an386/nopanic-sites.txt);
 #   2. checks the image's hash against the host's (`cargo run -p firmware --example golden --
 #      hash`), bit for bit;
 #   3. checks the maximum instructions per tick at 16 experts (steady ticks and camera-frame

@@ -13,8 +13,13 @@
 #                                 the stack (cortex-m-rt `paint-stack`) and scanning it after
 #                                 the golden run
 #   qemu.log                      the image's semihosting output (QEMU boards)
-#   vf-nopanic.elf                the link-time no-panic check (its link fails if a panic
-#                                 path survives in Controller::step; see src/nopanic.rs)
+#   vf-nopanic.elf                the link-time no-panic check: its link fails if a panic
+#                                 path survives in the code that takes untrusted input
+#                                 (Controller::step, the upload decoders and table builders,
+#                                 Node::receive and Node::tick; see src/nopanic.rs)
+#   nopanic-sites.txt             only when that link fails on a panic: the panic call sites
+#                                 with their inline chains, from a `nopanic-diagnose` build
+#                                 (scripts/nopanic-sites.py)
 #
 # Cortex-M4F boards build for the plain thumbv7em-none-eabihf baseline (it already has the
 # M4F's single-precision FPU; `-C target-cpu=cortex-m4` was measured at 11 % MORE
@@ -76,14 +81,16 @@ build_board() {
   echo "$tdir/$TRIPLE/$PROFILE"
 }
 
+# build_nopanic BOARD [FEATURE]: FEATURE nopanic-check (the check, default) or
+# nopanic-diagnose (a panic handler that links, to list the call sites).
 build_nopanic() {
-  local board=$1 cpu tdir
+  local board=$1 feature=${2:-nopanic-check} cpu tdir
   cpu=$(cpu_of "$board")
   tdir="$root/target/${cpu/cortex-/c}"
   CARGO_TARGET_DIR="$tdir" \
   CARGO_TARGET_THUMBV7EM_NONE_EABIHF_RUSTFLAGS="$(rustflags_of "$board")" \
     cargo build -q -p firmware-cortex-m --bin vf-nopanic --target "$TRIPLE" --profile "$PROFILE" \
-      --no-default-features --features "$board,nopanic-check"
+      --no-default-features --features "$board,$feature"
 }
 
 # Section sizes in bytes from `size -A`.
@@ -130,10 +137,20 @@ main() {
     fi
 
     local nopanic=linked
+    rm -f "$out/nopanic-sites.txt"
     if build_nopanic "$board" 2>"$out/nopanic.log"; then
       cp "$dir/vf-nopanic" "$out/vf-nopanic.elf"
+    elif grep -q __vf_tick_can_panic "$out/nopanic.log"; then
+      # Where: the same image with a panic handler that links, its call sites listed.
+      if build_nopanic "$board" nopanic-diagnose 2>>"$out/nopanic.log"; then
+        scripts/nopanic-sites.py "$dir/vf-nopanic" >"$out/nopanic-sites.txt" || true
+        cat "$out/nopanic-sites.txt" >&2
+      fi
+      nopanic="FAILED (a panic path survives: the call sites are in $out/nopanic-sites.txt)"
+      failed=1
     else
-      nopanic="FAILED (a panic path survives: $out/nopanic.log; build with --features nopanic-diagnose and objdump for the call sites)"
+      # Not the check's symbol: a compile error or a memory region that overflowed.
+      nopanic="FAILED (the build failed, not on a panic path: $out/nopanic.log)"
       failed=1
     fi
     if [ -n "$machine" ] && [ "$golden" != MATCH ]; then failed=1; fi
