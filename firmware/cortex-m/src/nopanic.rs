@@ -22,16 +22,17 @@
 //!   `configure`, and a restart (a new node with any status divider and boot counter).
 //!
 //! The panic handler calls a function that does not exist. After fat LTO, if any panic call
-//! site is still reachable from any of these (an index check, an `unwrap`, an arithmetic
-//! overflow check, a `RefCell` borrow…) the handler is referenced and the link fails with
-//! `undefined symbol: __vf_tick_can_panic`. A successful link of this image is the proof.
-//! What it does not cover: the target's own loop and bus driver, and the workloads (`golden`,
-//! `sweep`) that only the timing image runs.
+//! site is still reachable from any of these (an index check, an `unwrap`, an integer
+//! division by zero, a `copy_from_slice` length check…) the handler is referenced and the
+//! link fails with `undefined symbol: __vf_tick_can_panic`. A successful link of this image
+//! is the proof. What it does not cover: the target's own loop and bus driver, and the
+//! workloads (`golden`, `sweep`) that only the timing image runs.
 //!
 //! Built by `scripts/deploy-build.sh` and `.ci/run` (feature `nopanic-check`, profile
 //! `deploy`: only an optimised LTO build can prove anything); it is never run. When the link
-//! fails, build with `--features nopanic-diagnose` (a panic handler that links) and look for
-//! the callers of `core::panicking` with `arm-none-eabi-objdump -d`.
+//! fails on that symbol, `deploy-build.sh` builds it again with `--features
+//! nopanic-diagnose` (a panic handler that links) and lists the panic call sites with their
+//! inline chains (`scripts/nopanic-sites.py`, into `target/deploy/<board>/nopanic-sites.txt`).
 #![cfg_attr(target_os = "none", no_std, no_main)]
 
 #[cfg(not(target_os = "none"))]
