@@ -48,4 +48,20 @@ echo "16 experts, M4F, max instructions per tick: $maxnf without a camera frame 
   echo "FAIL: instruction count above the bound" >&2
   exit 1
 }
+# Authentication (docs/security.md, docs/deploy.md): the node receiving the signed frames of a
+# 16-expert camera-frame tick (37 frames) and ticking, with the key provisioned by QEMU's
+# loader. Measured with rustc 1.95 / QEMU 7.2: 768,240 instructions to receive them, of which
+# 694,880 are the AES-CMAC (RustCrypto `aes` fixslice, no AES hardware), 61,400 for the node's
+# tick. The bound is 2 % above the receive figure.
+BOUND_16_FRAME_RECEIVE=${BOUND_16_FRAME_RECEIVE:-784000}
+sec=$(grep '^secoc ' "$log" || true)
+[ -n "$sec" ] || { echo "FAIL: no authentication measurement in $log" >&2; exit 1; }
+kv() { sed -n "s/.* $1=\([0-9]*\).*/\1/p" <<<"$sec"; }
+grep -q 'key=provisioned' <<<"$sec" || { echo "FAIL: the image found no key: $sec" >&2; exit 1; }
+rx=$(( $(kv receive_frame_counts) * ipc / 1000 ))
+tick=$(( $(kv tick_frame_counts) * ipc / 1000 ))
+mac=$(( ($(kv decode_verified_counts) - $(kv decode_unverified_counts)) * ipc / 1000 ))
+echo "16 experts, M4F, camera-frame tick's $(kv frames) frames: receive $rx instructions (AES-CMAC $mac of it), node tick $tick; with authentication $((rx + tick)), without $((rx - mac + tick)) (receive bound $BOUND_16_FRAME_RECEIVE)"
+[ "$(kv rejected)" = 0 ] && [ "$(kv accepted)" -gt 0 ] || { echo "FAIL: the node rejected signed frames: $sec" >&2; exit 1; }
+[ "$rx" -le "$BOUND_16_FRAME_RECEIVE" ] || { echo "FAIL: receive above the bound" >&2; exit 1; }
 echo "cortex-m: golden bit-identical, bounds hold, no panic path"

@@ -126,8 +126,14 @@ main() {
     if [ -n "$machine" ]; then
       # ~10 s on an idle machine; the limit only catches a hung image (a run took more than
       # 300 s at load average 15 on this shared 2-core VM).
+      # Provisioning, as on a device: a fresh key written at the key section's address
+      # (firmware/cortex-m/src/key.rs; the image itself carries no key).
+      local key_addr
+      key_addr=$(arm-none-eabi-nm "$elf" | awk '$3 == "__vf_key" { print "0x" $1 }')
+      head -c 16 /dev/urandom >"$out/key.bin"
       timeout 900 qemu-system-arm -M "$machine" -nographic \
         -semihosting-config enable=on,target=native -icount shift=0 \
+        ${key_addr:+-device loader,file="$out/key.bin",addr="$key_addr",force-raw=on} \
         -kernel "$elf" >"$out/qemu.log" 2>&1 || true
       stack_tick=$(sed -n 's/^stack tick_used=\([0-9]*\).*/\1/p' "$out/qemu.log")
       stack_setup=$(sed -n 's/^stack setup_used=\([0-9]*\).*/\1/p' "$out/qemu.log")

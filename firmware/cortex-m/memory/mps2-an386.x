@@ -6,6 +6,12 @@
  * On QEMU everything is RAM; FLASH is the code region the reset vector is read from. */
 MEMORY
 {
-  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M - 4K
+  /* The key (firmware/cortex-m/src/key.rs): the last 4 KiB of the code memory. */
+  KEY   : ORIGIN = 0x003FF000, LENGTH = 4K
   RAM   : ORIGIN = 0x20000000, LENGTH = 4M
 }
+
+/* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
+ * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */
+__vf_key = ORIGIN(KEY);

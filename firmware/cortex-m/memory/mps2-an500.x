@@ -5,6 +5,12 @@
  * and Arm Application Note AN500 (MPS2 Cortex-M7 FPGA image), "Memory map". */
 MEMORY
 {
-  FLASH : ORIGIN = 0x00000000, LENGTH = 4M
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M - 4K
+  /* The key (firmware/cortex-m/src/key.rs): the last 4 KiB of the code memory. */
+  KEY   : ORIGIN = 0x003FF000, LENGTH = 4K
   RAM   : ORIGIN = 0x20000000, LENGTH = 4M
 }
+
+/* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
+ * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */
+__vf_key = ORIGIN(KEY);

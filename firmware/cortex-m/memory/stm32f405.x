@@ -12,9 +12,15 @@
  * would put DMA buffers in SRAM instead. */
 MEMORY
 {
-  FLASH : ORIGIN = 0x08000000, LENGTH = 1024K
+  FLASH : ORIGIN = 0x08000000, LENGTH = 1024K - 128K
+  /* The key (firmware/cortex-m/src/key.rs): sector 11, an erase sector of its own. */
+  KEY   : ORIGIN = 0x080E0000, LENGTH = 128K
   RAM   : ORIGIN = 0x10000000, LENGTH = 64K
   SRAM  : ORIGIN = 0x20000000, LENGTH = 128K
 }
 _stack_start = ORIGIN(SRAM) + LENGTH(SRAM);
 _stack_end = ORIGIN(SRAM);
+
+/* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
+ * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */
+__vf_key = ORIGIN(KEY);

@@ -10,9 +10,15 @@
  * (docs/deploy.md: the tick itself needs ~10 KB and would fit DTCM). */
 MEMORY
 {
-  FLASH : ORIGIN = 0x08000000, LENGTH = 2048K
+  FLASH : ORIGIN = 0x08000000, LENGTH = 2048K - 128K
+  /* The key (firmware/cortex-m/src/key.rs): bank 2 sector 7, an erase sector of its own. */
+  KEY   : ORIGIN = 0x081E0000, LENGTH = 128K
   RAM   : ORIGIN = 0x20000000, LENGTH = 128K
   AXISRAM : ORIGIN = 0x24000000, LENGTH = 512K
 }
 _stack_start = ORIGIN(AXISRAM) + LENGTH(AXISRAM);
 _stack_end = ORIGIN(AXISRAM);
+
+/* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
+ * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */
+__vf_key = ORIGIN(KEY);

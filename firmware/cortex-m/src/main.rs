@@ -12,7 +12,11 @@
 //!    number of *instructions* (40 on mps2 at 25 MHz), so these are exact, deterministic
 //!    instruction counts at a resolution of one SysTick count. On real silicon the same
 //!    numbers are core cycles (SysTick on the processor clock).
-//! 4. Exits through semihosting: status 0 when the hash matched, 1 otherwise.
+//! 4. Measures what authentication costs (`secoc_cost`): the node receiving the signed frames
+//!    of the 16-expert scenario and ticking, and the same frames through a verifying and a
+//!    non-verifying decoder, with the key provisioned in the `.vf_key` flash section (`key`);
+//!    without a key it says so and skips this.
+//! 5. Exits through semihosting: status 0 when the hash matched, 1 otherwise.
 //!
 //! ```sh
 //! qemu-system-arm -M mps2-an386 -nographic -semihosting-config enable=on,target=native \
@@ -25,6 +29,14 @@
 fn main() {
     eprintln!("vf-golden is a Cortex-M image: build it with scripts/deploy-build.sh");
 }
+
+#[cfg(target_os = "none")]
+mod key;
+#[cfg(all(
+    target_os = "none",
+    any(feature = "mps2-an386", feature = "mps2-an500")
+))]
+mod secoc_cost;
 
 #[cfg(target_os = "none")]
 mod image {
@@ -172,6 +184,11 @@ mod image {
         #[cfg(not(feature = "profile"))]
         sweep_run(ctl, empty);
         let (sweep_used, _) = stack_high_water();
+        #[cfg(all(
+            not(feature = "profile"),
+            any(feature = "mps2-an386", feature = "mps2-an500")
+        ))]
+        secoc_run(empty);
         hprintln!(
             "stack sweep_used={} total_used={} region={}",
             sweep_used,
@@ -233,6 +250,47 @@ mod image {
         hprintln!("golden max_counts={}", golden_max);
         hprintln!("stack tick_used={}", tick_stack);
         ok
+    }
+
+    /// The node of the cost measurement (98 KB: static, not on the stack). Measured on the
+    /// QEMU boards only: the STM32 layouts have no room for it beside the controller.
+    #[cfg(all(
+        not(feature = "profile"),
+        any(feature = "mps2-an386", feature = "mps2-an500")
+    ))]
+    static mut NODE: MaybeUninit<firmware::node::Node> = MaybeUninit::uninit();
+
+    /// What authentication costs: one line, or why it did not run.
+    #[cfg(all(
+        not(feature = "profile"),
+        any(feature = "mps2-an386", feature = "mps2-an500")
+    ))]
+    #[inline(never)]
+    fn secoc_run(empty: u32) {
+        let Some(key) = crate::key::provisioned() else {
+            hprintln!("secoc key=none (nothing provisioned in .vf_key): cost not measured");
+            return;
+        };
+        // SAFETY: the only access to NODE, once.
+        let slot = unsafe { &mut *(&raw mut NODE) };
+        let Some((node, scenario)) = crate::secoc_cost::node_for(slot, &key) else {
+            hprintln!("secoc setup failed");
+            return;
+        };
+        let mut timed = |f: &mut dyn FnMut()| counts(f).0.saturating_sub(empty);
+        let c = crate::secoc_cost::run(node, &scenario, &key, &mut timed);
+        hprintln!(
+            "secoc key=provisioned check={:#06x} n=16 frames={} receive_frame_counts={} receive_noframe_counts={} tick_frame_counts={} decode_verified_counts={} decode_unverified_counts={} accepted={} rejected={}",
+            key.check(),
+            c.frames,
+            c.receive_frame,
+            c.receive_noframe,
+            c.tick_frame,
+            c.decode_verified,
+            c.decode_unverified,
+            c.accepted,
+            c.rejected
+        );
     }
 
     /// The timing sweep: one line per scenario.

@@ -41,6 +41,9 @@ fn main() {
 }
 
 #[cfg(target_os = "none")]
+mod key;
+
+#[cfg(target_os = "none")]
 mod image {
     use core::mem::MaybeUninit;
     use core::panic::PanicInfo;
@@ -109,7 +112,8 @@ mod image {
     #[repr(C)]
     struct NodeMailbox {
         /// Bit 0: restart (a new node); 1: `tick`; 2: `set_bus_health(health)`;
-        /// 3: `note_tx_error`; 4: `note_overrun`; 5: `shutdown`; 6: `configure(config)`.
+        /// 3: `note_tx_error`; 4: `note_overrun`; 5: `shutdown`; 6: `configure(config)`;
+        /// 7: `idle`; 8: `announce`.
         flags: u32,
         status_divider: u32,
         boot: u32,
@@ -286,7 +290,10 @@ mod image {
             if let Ok(c) = Controller::new(Config::default(), model, model) {
                 let divider = vread(unsafe { addr_of!((*mb).status_divider) });
                 let boot = vread(unsafe { addr_of!((*mb).boot) });
-                *node = Some(Node::with_boot(c, divider, boot));
+                // The key as the real firmware reads it: from the key region (any bytes,
+                // none provisioned included).
+                let key = crate::key::provisioned();
+                *node = Some(Node::with_boot(c, divider, boot, key.as_ref()));
             }
         }
         let Some(node) = node.as_mut() else {
@@ -335,6 +342,12 @@ mod image {
         if flags & 2 != 0 {
             let o = node.tick(now_us, &mut send).clone();
             vwrite(outputs, o);
+        }
+        if flags & 128 != 0 {
+            node.idle(&mut send);
+        }
+        if flags & 256 != 0 {
+            node.announce(&mut send);
         }
         if flags & 32 != 0 {
             node.shutdown(now_us, &mut send);

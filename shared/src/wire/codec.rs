@@ -377,9 +377,13 @@ pub fn encode_frames_signed(
                     body.get_mut(..rest.len())
                         .ok_or(WireError::Encode)?
                         .copy_from_slice(rest);
-                    body.get_mut(rest.len()..rest.len() + tail)
-                        .ok_or(WireError::Encode)?
-                        .copy_from_slice(sum);
+                    let dst = body
+                        .get_mut(rest.len()..rest.len() + tail)
+                        .ok_or(WireError::Encode)?;
+                    // `sum` holds `tail` bytes; a zip needs no length check that could panic.
+                    for (d, s) in dst.iter_mut().zip(sum) {
+                        *d = *s;
+                    }
                     last_len
                 };
                 out.push(frame(id, slice(&f, len)?, true)?)
