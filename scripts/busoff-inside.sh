@@ -1,7 +1,8 @@
 #!/bin/sh
 # Runs INSIDE the vcan VM (busybox ash), called by .ci/run through ../shared/vcan-vm/vcan-vm.sh:
 #   "$vm" --share "$root" --timeout 300 -- "$root/scripts/busoff-inside.sh" \
-#       "$root/target/vmtest/vf-firmware" "$root/target/vmtest/drive_feeder" "$root/target/busoff"
+#       "$root/target/vmtest/vf-firmware" "$root/target/vmtest/drive_feeder" "$root/target/busoff" \
+#       "$root/target/busoff.key"
 # The firmware's reaction to its bus going away: vf-firmware in realtime mode on vcan0 for 4 s,
 # fed by drive_feeder (both arms' joint states, answering each torque command), with vcan0 set
 # down ~1 s after the firmware started and up again ~1 s later. The process must ride out the
@@ -10,7 +11,7 @@
 # and feeder.log; scripts/check-busoff.py checks them outside the VM. Exits non-zero when a
 # process or an `ip` command failed; the checks themselves are the checker's.
 . "$(dirname "$0")/vm-lib.sh"
-usage_or_exit $# 3 "VF_FIRMWARE DRIVE_FEEDER OUT_DIR"
+usage_or_exit $# 4 "VF_FIRMWARE DRIVE_FEEDER OUT_DIR KEY_FILE"
 fw=$1
 feeder=$2
 out=$3
@@ -18,7 +19,10 @@ require_vcan0
 mkdir -p "$out"
 rm -f "$out/timing.json" "$out/firmware.log" "$out/feeder.json" "$out/feeder.log"
 rc=0
-"$fw" --can vcan0 --mode realtime --duration 4 --timing-out "$out/timing.json" \
+# The key file arrives through the share (whose mode bits the guest may show otherwise):
+# a private copy.
+cp "$4" /tmp/vf.key && chmod 600 /tmp/vf.key
+"$fw" --can vcan0 --mode realtime --duration 4 --timing-out "$out/timing.json" --key /tmp/vf.key \
   2> "$out/firmware.log" &
 fw_pid=$!
 "$feeder" vcan0 6 > "$out/feeder.json" 2> "$out/feeder.log" &

@@ -59,8 +59,10 @@ cp target/deploy/mps2-an500/qemu.log "$tmp/m7.log"
 
 if [ "$realtime" = 1 ]; then
   cargo build --release -q -p firmware-linux --bin vf-firmware
+  # A fresh key: the loop verifies nothing here (no sender), but the firmware needs one.
+  ( umask 077 && head -c 16 /dev/urandom | od -An -tx1 | tr -d ' \n' >"$tmp/vf.key" && echo >>"$tmp/vf.key" )
   target/release/vf-firmware --mode realtime --duration "$duration" --idle-timeout 0 \
-    --timing-out target/realtime.json >"$tmp/rt.log" 2>&1 || true
+    --key "$tmp/vf.key" --timing-out target/realtime.json >"$tmp/rt.log" 2>&1 || true
 fi
 
 python3 - "$tmp" "$host" "$realtime" "$duration" "$CPI_M4" "$CPI_M7" <<'PY'
