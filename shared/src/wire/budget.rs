@@ -11,8 +11,8 @@
 //!
 //! The deployment has two buses ([`BUS_A`] remote side, [`BUS_B`] input side);
 //! [`LOCKSTEP_SIM`] is the single-bus lockstep simulation (with SYNC), for information only.
-//! The cyclic frame lengths are those of [`layout`], end-to-end CRC-16 included: SYNC 16 B,
-//! joint state 64 B, torque command 20 B (i16 torques), status 32 B.
+//! The cyclic frame lengths are those of [`layout`], end-to-end CRC-16 included: SYNC 20 B (with
+//! its authenticator trailer), joint state 64 B, torque command 20 B (i16 torques), status 48 B.
 //!
 //! Field sizes from ISO 11898-1:2015 for an 11-bit identifier (FD base format, BRS set):
 //!
@@ -132,7 +132,8 @@ pub const TELEMETRY_FRAME_LEN: usize = 64;
 /// `stamp_us` take at most 8 bytes together: `id` < 128 with `stamp_us` < 2⁴⁹, or `id` <
 /// 16384 with `stamp_us` < 2⁴² (both 64-byte FD frames). The 5-byte authenticator trailer
 /// takes the place of the 4-byte CRC-32C, so this bound is one byte tighter than before
-/// authentication (ids ≥ 128 with stamps ≥ 2⁴² µs, 50.9 days of camera time, now take three).
+/// authentication: ids ≥ 128 with stamps ≥ 2⁴² µs (50.9 days of camera time), and ids ≥ 16384
+/// with stamps ≥ 2³⁵ µs (9.5 h), now take three.
 pub const EXPERT_FRAMES: u32 = 2;
 /// Frame length of each expert fragment.
 pub const EXPERT_FRAME_LEN: usize = 64;

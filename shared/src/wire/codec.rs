@@ -7,7 +7,8 @@
 //! * **single** — one postcard-encoded frame: a classic frame when the encoding is at most
 //!   8 bytes, otherwise a CAN FD frame zero-padded to the next valid FD length;
 //! * **fragmented** — postcard bytes split over up to [`MAX_FRAGMENTS`] CAN FD frames, each
-//!   starting with a one-byte header, the last one ending with a CRC-32C.
+//!   starting with a one-byte header, the last one ending with a CRC-32C (the authenticator
+//!   trailer for an authenticated kind, below).
 //!
 //! Fragment header (byte 0 of every fragment):
 //!

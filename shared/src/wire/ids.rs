@@ -9,13 +9,13 @@
 //! | range | group | ids in use | sender | rate |
 //! |---|---|---|---|---|
 //! | `0x000–0x00F` | reserved (future emergency stop) | — | — | — |
-//! | `0x010–0x01F` | tick | `0x010` [`SYNC`] | controller | 1 kHz, lockstep simulation only |
+//! | `0x010–0x01F` | tick | `0x010` [`SYNC`] | host (the simulator) | 1 kHz, lockstep simulation only |
 //! | `0x020–0x02F` | torque commands, `0x020 + arm` | `0x020`, `0x021` | controller | 1 kHz each |
 //! | `0x030–0x03F` | joint states, `0x030 + arm` | `0x030`, `0x031` | arm drives | 1 kHz each |
 //! | `0x100–0x1FF` | vision experts | `0x100`–`0x103` | perception PC | 30 Hz frames |
 //! | `0x200–0x2FF` | status / heartbeat (`0x200 + node`), telemetry, guide telemetry | `0x200`–`0x204`, `0x220`, `0x221` | every node / controller | 100 Hz / 10 Hz |
 //! | `0x300–0x3FF` | reserved (was the configuration message; configuration is now a table upload) | — | — | — |
-//! | `0x400–0x4FF` | table upload (trajectory, guides, configuration) | `0x400`–`0x402`, `0x410`, `0x411` | host / controller | on upload |
+//! | `0x400–0x4FF` | table upload (trajectory, guides, configuration), freshness resynchronisation | `0x400`–`0x402`, `0x404`, `0x410`, `0x411` | host / controller | on upload, on (re)start |
 //! | `0x500–0x7FF` | unassigned | — | — | — |
 //!
 //! The deployment has two buses (bus A: controller, remote drives, perception, host; bus B:
@@ -67,7 +67,7 @@ impl Arm {
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, MaxSize)]
 #[repr(u8)]
 pub enum NodeRole {
-    /// The firmware controller (MCU): sends SYNC, torque commands, telemetry, table acks.
+    /// The firmware controller (MCU): sends torque commands, status, telemetry, table acks.
     Controller = 0,
     /// The remote arm's joint drives: send the remote arm's joint states.
     RemoteDrives = 1,

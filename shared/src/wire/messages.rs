@@ -82,7 +82,7 @@ pub mod status_flags {
     pub const CONFIG_REJECTED: u16 = 1 << 2;
     /// The controller tick overran its period.
     pub const OVERRUN: u16 = 1 << 3;
-    /// The bus error counter rose since the last status.
+    /// Wire errors (authentication failures included) have been counted since boot.
     pub const BUS_ERRORS: u16 = 1 << 4;
     /// A trajectory table is loaded.
     pub const TRAJECTORY_LOADED: u16 = 1 << 5;
@@ -122,7 +122,7 @@ pub mod safe_reasons {
     pub const SHUTDOWN: u16 = 1 << 6;
 }
 
-/// The 1 kHz tick, controller → all, **in lockstep simulation only** (the simulator drives
+/// The 1 kHz tick, the simulator (host) → all, **in lockstep simulation only** (the simulator drives
 /// time). In real-time operation no SYNC is sent: the [`TorqueCommand`] of tick `k` is the cycle
 /// marker, and the drives sample their joint state on its arrival. Fixed layout of 15 bytes
 /// and the authenticator trailer ([`crate::wire::secoc`]): one 20-byte CAN FD frame.
@@ -137,7 +137,7 @@ pub mod safe_reasons {
 /// | 16..20 | MAC: AES-128-CMAC over the identifier, bytes 0..15 and the full freshness value, truncated to 4 bytes (mismatch → `Unauthentic`) |
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
 pub struct Sync {
-    /// Controller tick counter (wraps after 49.7 days at 1 kHz).
+    /// The simulator's tick counter, which the controller adopts (wraps after 49.7 days at 1 kHz).
     pub tick: u32,
     /// Controller time in microseconds.
     pub time_us: u64,

@@ -5,9 +5,9 @@
 //!
 //! | kind | payload | largest payload | chunks |
 //! |---|---|---|---|
-//! | [`TableKind::Trajectory`] | samples, [`encode_table`] of [`TrajectorySample`]s | [`TRAJECTORY_TABLE_MAX_LEN`] = 7425 B | 133 |
-//! | [`TableKind::Guide`] | samples, [`encode_table`] of [`GuideSample`]s | [`GUIDE_TABLE_MAX_LEN`] = 3329 B | 60 |
-//! | [`TableKind::Config`] | postcard bytes of one [`Config`], [`encode_config`] | [`CONFIG_MAX_LEN`] = 368 B | 7 |
+//! | [`TableKind::Trajectory`] | samples, [`encode_table`] of [`TrajectorySample`]s | [`TRAJECTORY_TABLE_MAX_LEN`] = 7425 B | 143 |
+//! | [`TableKind::Guide`] | samples, [`encode_table`] of [`GuideSample`]s | [`GUIDE_TABLE_MAX_LEN`] = 3329 B | 65 |
+//! | [`TableKind::Config`] | postcard bytes of one [`Config`], [`encode_config`] | [`CONFIG_MAX_LEN`] = 368 B | 8 |
 //!
 //! A sample table is encoded exactly as postcard encodes a `heapless::Vec` of samples — a
 //! varint sample count followed by the samples (every `f32` as 4 little-endian bytes) — so a
