@@ -8,9 +8,38 @@ use std::sync::{Arc, Mutex};
 use std::thread;
 use std::time::{Duration, Instant};
 
-use shared::wire::messages::{Message, NackReason, TableAck, TableKind, TableNack};
+use shared::wire::NodeRole;
+use shared::wire::messages::{
+    Message, NackReason, NodeState, Status, TableAck, TableKind, TableNack,
+};
+use shared::wire::secoc::Key;
 use shared_host::harness::{Peer, UploadPolicy, UploadStats, upload};
 use shared_host::userspace::{JoinOptions, UserspaceBus};
+
+/// The key the host signs with; the stand-in announces its check value (it verifies nothing:
+/// the policy, not the authentication, is under test here).
+fn key() -> Key {
+    Key::new([0x33; 16]).unwrap()
+}
+
+/// The controller's announcement a signing host waits for.
+fn announcement() -> Message {
+    Message::Status(Status {
+        node: NodeRole::Controller,
+        tick: 0,
+        state: NodeState::SafeState,
+        flags: 0,
+        frames_rx: 0,
+        frames_tx: 0,
+        errors: 0,
+        config_version: 0,
+        boot: 1,
+        safe_reasons: 0,
+        heartbeat_lost: 0,
+        epoch: 0,
+        key_check: key().check(),
+    })
+}
 
 fn join(base: &std::path::Path) -> UserspaceBus {
     UserspaceBus::join_with(
@@ -35,7 +64,12 @@ fn scripted_firmware(
         let mut fw = Peer::new(join(&base));
         *joined.lock().unwrap() = true;
         let mut commits = 0;
+        let mut announced = Instant::now() - Duration::from_secs(1);
         while !done.load(Ordering::Relaxed) {
+            if announced.elapsed() >= Duration::from_millis(100) {
+                fw.send(&announcement()).unwrap();
+                announced = Instant::now();
+            }
             let Some(Message::TableCommit(c)) = fw.recv(Duration::from_millis(20)).unwrap() else {
                 continue;
             };
@@ -71,7 +105,7 @@ fn run(
         done.clone(),
         joined.clone(),
     );
-    let mut host = Peer::new(join(dir.path()));
+    let mut host = Peer::with_key(join(dir.path()), &key());
     while !*joined.lock().unwrap() {
         thread::sleep(Duration::from_millis(5));
     }
@@ -80,6 +114,8 @@ fn run(
             .wait_for_peers(1, Duration::from_secs(5))
             .unwrap()
     );
+    host.await_controller(Duration::from_secs(5))
+        .expect("the stand-in announces itself");
     let t0 = Instant::now();
     let bytes = vec![0x5Au8; 300];
     let r = upload(
