@@ -68,6 +68,15 @@ fn forged(msg: &Message, fresh: Freshness, key_byte: u8) -> Vec<Frame> {
     encode_frames_signed(msg, 0, &mut s).unwrap().to_vec()
 }
 
+/// The controller `Status` among the node's frames `out`.
+fn status_in(out: &[Frame]) -> Option<shared::wire::messages::Status> {
+    out.iter()
+        .find_map(|f| match shared::wire::codec::decode_single(f) {
+            Ok(Some(Message::Status(s))) => Some(s),
+            _ => None,
+        })
+}
+
 #[test]
 fn forged_frames_of_every_authenticated_kind_are_rejected_and_counted() {
     let mut r = Rig::new();
@@ -229,13 +238,7 @@ fn a_node_without_a_key_rejects_every_command_and_says_so() {
     assert_eq!(node.auth_counters().accepted, 0);
     out.clear();
     node.announce(&mut |f: &Frame| out.push(*f));
-    let st = out
-        .iter()
-        .find_map(|f| match shared::wire::codec::decode_single(f) {
-            Ok(Some(Message::Status(s))) => Some(s),
-            _ => None,
-        })
-        .expect("a Status");
+    let st = status_in(&out).expect("a Status");
     assert_ne!(st.flags & status_flags::NO_KEY, 0);
     assert_ne!(st.flags & status_flags::NOT_CONFIGURED, 0);
     assert_eq!(st.key_check, 0);
@@ -254,13 +257,7 @@ fn after_a_bus_fault_the_node_starts_a_new_epoch_and_announces_it() {
     assert_eq!(r.node.auth_counters().epochs_started, 1);
     let mut out = Vec::new();
     r.node.idle(&mut |f: &Frame| out.push(*f));
-    let announced = out
-        .iter()
-        .find_map(|f| match shared::wire::codec::decode_single(f) {
-            Ok(Some(Message::Status(s))) => Some(s),
-            _ => None,
-        })
-        .expect("idle announces the new epoch");
+    let announced = status_in(&out).expect("idle announces the new epoch");
     assert_eq!(announced.epoch, f0.epoch + 1);
     // A frame signed in the old epoch (in flight during the fault) is rejected.
     let accepted = r.node.auth_counters().accepted;

@@ -61,18 +61,8 @@ fn forged_per_kind() -> u32 {
         .unwrap_or(FORGED_PER_KIND)
 }
 
-/// SplitMix64: the attacker's own random numbers (the test's outcome does not depend on them).
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-}
+/// The attacker's own random numbers (the test's outcome does not depend on them).
+use tests::SplitMix64 as Rng;
 
 fn slot_of(id: u32) -> Option<usize> {
     u16::try_from(id).ok().and_then(secoc::slot)

@@ -50,23 +50,7 @@ const BOOT_DELAY_MS: u64 = 400;
 /// The longest wait for any one step of the firmware or the simulator.
 const STEP_TIMEOUT: Duration = Duration::from_secs(60);
 
-/// SplitMix64: the test's seeded random numbers.
-struct Rng(u64);
-
-impl Rng {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
-    }
-
-    /// Uniform in [lo, hi).
-    fn range(&mut self, lo: u64, hi: u64) -> u64 {
-        lo + self.next() % (hi - lo)
-    }
-}
+use tests::SplitMix64 as Rng;
 
 /// What the observer saw.
 enum Seen {
