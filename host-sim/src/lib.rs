@@ -19,6 +19,8 @@
     clippy::type_complexity
 )]
 
+#[cfg(feature = "fuzzing")]
+pub mod fuzzing;
 pub mod learning;
 pub mod perception;
 pub mod scenario;

@@ -29,7 +29,7 @@
 //! A folder is read as all its `*.csv` files in file-name order.
 
 use std::fs::File;
-use std::io::Write;
+use std::io::{Read, Write};
 use std::path::{Path, PathBuf};
 
 use nalgebra::{Quaternion, UnitQuaternion, Vector3};
@@ -89,11 +89,21 @@ fn read_table(
     expected: Option<&[&str]>,
 ) -> Result<(Vec<String>, Vec<(u64, Vec<f64>)>)> {
     let file = File::open(path).map_err(|e| LearnError::io(path, e))?;
+    read_table_from(file, path, expected)
+}
+
+/// [`read_table`] on the contents of a file already read (`path` only names it in errors):
+/// the one parser behind the file readers and their from-bytes forms.
+fn read_table_from(
+    input: impl Read,
+    path: &Path,
+    expected: Option<&[&str]>,
+) -> Result<(Vec<String>, Vec<(u64, Vec<f64>)>)> {
     let mut rd = csv::ReaderBuilder::new()
         .has_headers(true)
         .flexible(true)
         .trim(csv::Trim::All)
-        .from_reader(file);
+        .from_reader(input);
     let csv_err = |line: u64, e: csv::Error| LearnError::Csv {
         path: path.into(),
         line,
@@ -163,9 +173,22 @@ fn read_table(
 /// The typed errors of the module doc.
 pub fn read_demo(path: &Path) -> Result<Demo> {
     let (_, rows) = read_table(path, Some(&POSE_HEADER))?;
+    demo_from_rows(path, &rows)
+}
+
+/// [`read_demo`] on the bytes of a file (`path` names it in errors and in [`Demo::name`]).
+///
+/// # Errors
+/// As [`read_demo`], without [`LearnError::Io`] for opening the file.
+pub fn parse_demo(bytes: &[u8], path: &Path) -> Result<Demo> {
+    let (_, rows) = read_table_from(bytes, path, Some(&POSE_HEADER))?;
+    demo_from_rows(path, &rows)
+}
+
+fn demo_from_rows(path: &Path, rows: &[(u64, Vec<f64>)]) -> Result<Demo> {
     let mut t = Vec::with_capacity(rows.len());
     let mut poses = Vec::with_capacity(rows.len());
-    for (line, r) in &rows {
+    for (line, r) in rows {
         let line = *line;
         if let Some(&prev) = t.last()
             && r[0] <= prev
@@ -215,17 +238,25 @@ pub fn read_demo_dir(dir: &Path) -> Result<Vec<Demo>> {
 pub(crate) fn write_demo(path: &Path, demo: &Demo) -> Result<()> {
     let io = |e| LearnError::io(path, e);
     let mut w = std::io::BufWriter::new(File::create(path).map_err(io)?);
-    writeln!(w, "{}", POSE_HEADER.join(",")).map_err(io)?;
+    write_demo_to(&mut w, demo).map_err(io)?;
+    w.flush().map_err(io)
+}
+
+/// [`write_demo`] into any writer (the file writer, and the fuzz target's round trip).
+///
+/// # Errors
+/// The writer's.
+pub(crate) fn write_demo_to(w: &mut impl Write, demo: &Demo) -> std::io::Result<()> {
+    writeln!(w, "{}", POSE_HEADER.join(","))?;
     for (t, p) in demo.t.iter().zip(&demo.poses) {
         let a = p.to_array();
         writeln!(
             w,
             "{t},{},{},{},{},{},{},{}",
             a[0], a[1], a[2], a[3], a[4], a[5], a[6]
-        )
-        .map_err(io)?;
+        )?;
     }
-    w.flush().map_err(io)
+    Ok(())
 }
 
 /// Numeric samples of any width: column names and row-major values.
@@ -250,6 +281,18 @@ impl Numeric {
 /// [`LearnError::Csv`], [`LearnError::NonFinite`], [`LearnError::NoData`], [`LearnError::Io`].
 pub fn read_numeric(path: &Path) -> Result<Numeric> {
     let (columns, rows) = read_table(path, None)?;
+    Ok(Numeric {
+        columns,
+        values: rows.into_iter().flat_map(|(_, r)| r).collect(),
+    })
+}
+
+/// [`read_numeric`] on the bytes of a file (`path` only names it in errors).
+///
+/// # Errors
+/// As [`read_numeric`], without [`LearnError::Io`] for opening the file.
+pub fn parse_numeric(bytes: &[u8], path: &Path) -> Result<Numeric> {
+    let (columns, rows) = read_table_from(bytes, path, None)?;
     Ok(Numeric {
         columns,
         values: rows.into_iter().flat_map(|(_, r)| r).collect(),
@@ -293,10 +336,23 @@ pub fn read_numeric_path(path: &Path) -> Result<Numeric> {
 pub(crate) fn write_numeric(path: &Path, columns: &[String], values: &[f64]) -> Result<()> {
     let io = |e| LearnError::io(path, e);
     let mut w = std::io::BufWriter::new(File::create(path).map_err(io)?);
-    writeln!(w, "{}", columns.join(",")).map_err(io)?;
+    write_numeric_to(&mut w, columns, values).map_err(io)?;
+    w.flush().map_err(io)
+}
+
+/// [`write_numeric`] into any writer.
+///
+/// # Errors
+/// The writer's.
+pub(crate) fn write_numeric_to(
+    w: &mut impl Write,
+    columns: &[String],
+    values: &[f64],
+) -> std::io::Result<()> {
+    writeln!(w, "{}", columns.join(","))?;
     for row in values.chunks(columns.len().max(1)) {
         let s: Vec<String> = row.iter().map(|v| v.to_string()).collect();
-        writeln!(w, "{}", s.join(",")).map_err(io)?;
+        writeln!(w, "{}", s.join(","))?;
     }
-    w.flush().map_err(io)
+    Ok(())
 }

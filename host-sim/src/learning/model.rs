@@ -193,7 +193,15 @@ impl ModelFile {
     /// [`LearnError::Io`], [`LearnError::InvalidModel`] for malformed JSON.
     pub fn read(path: &Path) -> Result<Self> {
         let s = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
-        serde_json::from_str(&s)
+        Self::parse(&s, path)
+    }
+
+    /// Parses the text of a model file (`path` only names it in errors).
+    ///
+    /// # Errors
+    /// [`LearnError::InvalidModel`] for malformed JSON.
+    pub fn parse(text: &str, path: &Path) -> Result<Self> {
+        serde_json::from_str(text)
             .map_err(|e| LearnError::InvalidModel(format!("{}: {e}", path.display())))
     }
 
@@ -202,9 +210,15 @@ impl ModelFile {
     /// # Errors
     /// [`LearnError::Io`].
     pub(crate) fn write(&self, path: &Path) -> Result<()> {
-        let s = serde_json::to_string_pretty(self)
-            .map_err(|e| LearnError::InvalidModel(e.to_string()))?;
-        write_atomic(path, s.as_bytes())
+        write_atomic(path, self.to_json()?.as_bytes())
+    }
+
+    /// The text [`ModelFile::write`] writes (pretty-printed JSON).
+    ///
+    /// # Errors
+    /// [`LearnError::InvalidModel`] when serde_json refuses a value.
+    pub fn to_json(&self) -> Result<String> {
+        serde_json::to_string_pretty(self).map_err(|e| LearnError::InvalidModel(e.to_string()))
     }
 }
 

@@ -125,11 +125,36 @@ pub fn parse_thresholds(s: &str) -> Result<Vec<u8>, PerceptionError> {
 /// [`PerceptionError::ImageRead`] for unreadable files, [`PerceptionError::NotGrayscale`]
 /// for colour images with `strict`.
 pub fn load_gray(path: &Path, strict: bool) -> Result<(GrayImage, bool), PerceptionError> {
-    let img = image::ImageReader::open(path)
-        .map_err(|e| PerceptionError::ImageRead {
-            path: path.to_path_buf(),
-            source: image::ImageError::IoError(e),
-        })?
+    let reader = image::ImageReader::open(path).map_err(|e| PerceptionError::ImageRead {
+        path: path.to_path_buf(),
+        source: image::ImageError::IoError(e),
+    })?;
+    gray_from_reader(reader, path, strict)
+}
+
+/// [`load_gray`] on the bytes of a file: the format is taken from `path`'s extension and
+/// then from the bytes, as [`image::ImageReader::open`] does.
+///
+/// # Errors
+/// As [`load_gray`].
+pub fn decode_gray(
+    bytes: &[u8],
+    path: &Path,
+    strict: bool,
+) -> Result<(GrayImage, bool), PerceptionError> {
+    let mut reader = image::ImageReader::new(std::io::Cursor::new(bytes));
+    if let Ok(format) = image::ImageFormat::from_path(path) {
+        reader.set_format(format);
+    }
+    gray_from_reader(reader, path, strict)
+}
+
+fn gray_from_reader<R: std::io::BufRead + std::io::Seek>(
+    reader: image::ImageReader<R>,
+    path: &Path,
+    strict: bool,
+) -> Result<(GrayImage, bool), PerceptionError> {
+    let img = reader
         .with_guessed_format()
         .map_err(|e| PerceptionError::ImageRead {
             path: path.to_path_buf(),

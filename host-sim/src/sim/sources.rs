@@ -106,7 +106,15 @@ impl FileVision {
     pub fn open(path: &Path) -> anyhow::Result<Self> {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("reading detections {}", path.display()))?;
-        let json: DetectionsJson = serde_json::from_str(&text)
+        Self::parse(&text, path)
+    }
+
+    /// Parses and validates the text of the detections file `path`.
+    ///
+    /// # Errors
+    /// Bad JSON, a non-unit quaternion, a missing or non-finite covariance.
+    pub fn parse(text: &str, path: &Path) -> anyhow::Result<Self> {
+        let json: DetectionsJson = serde_json::from_str(text)
             .with_context(|| format!("parsing detections {}", path.display()))?;
         let mut frames = Vec::new();
         for f in json.frames {
@@ -135,6 +143,14 @@ impl FileVision {
             path: path.to_path_buf(),
             frames,
         })
+    }
+}
+
+impl FileVision {
+    /// The times of the file's frames, sorted (the fuzz targets' oracle replays each).
+    #[cfg(feature = "fuzzing")]
+    pub(crate) fn frame_times(&self) -> impl Iterator<Item = f64> + '_ {
+        self.frames.iter().map(|f| f.0)
     }
 }
 
@@ -183,20 +199,28 @@ impl TrajectorySource for FileTrajectory {
 
     fn table(&mut self, _seed: u64) -> anyhow::Result<Vec<TrajectorySample>> {
         let p = &self.path;
-        if p.extension().is_some_and(|e| e == "json") {
-            let text = std::fs::read_to_string(p)
-                .with_context(|| format!("reading table {}", p.display()))?;
-            let v: Vec<TrajectorySample> = serde_json::from_str(&text)
-                .with_context(|| format!("parsing table {}", p.display()))?;
-            Ok(v)
-        } else {
-            let bytes =
-                std::fs::read(p).with_context(|| format!("reading table {}", p.display()))?;
-            let mut t = TrajectoryTable::new();
-            decode_table(&bytes, &mut t)
-                .map_err(|e| anyhow::anyhow!("decoding table {}: {e}", p.display()))?;
-            Ok(t.into_iter().collect())
-        }
+        let bytes = std::fs::read(p).with_context(|| format!("reading table {}", p.display()))?;
+        parse_table_file(&bytes, p)
+    }
+}
+
+/// The samples of a table file's bytes: `*.json` (UTF-8 text, an array of
+/// [`TrajectorySample`]s) or the upload bytes ([`decode_table`]) otherwise.
+///
+/// # Errors
+/// Text that is not UTF-8 or not such an array; bytes that do not decode.
+pub(crate) fn parse_table_file(bytes: &[u8], p: &Path) -> anyhow::Result<Vec<TrajectorySample>> {
+    if p.extension().is_some_and(|e| e == "json") {
+        let text =
+            std::str::from_utf8(bytes).with_context(|| format!("reading table {}", p.display()))?;
+        let v: Vec<TrajectorySample> =
+            serde_json::from_str(text).with_context(|| format!("parsing table {}", p.display()))?;
+        Ok(v)
+    } else {
+        let mut t = TrajectoryTable::new();
+        decode_table(bytes, &mut t)
+            .map_err(|e| anyhow::anyhow!("decoding table {}: {e}", p.display()))?;
+        Ok(t.into_iter().collect())
     }
 }
 

@@ -138,13 +138,20 @@ pub fn demonstration(
 /// # Errors
 /// [`LearnError::Io`].
 pub(crate) fn write_path_demo(path: &std::path::Path, demo: &PathDemo) -> Result<()> {
+    let (cols, values) = path_demo_columns(demo);
+    crate::learning::data::write_numeric(path, &cols, &values)
+}
+
+/// The columns `t,x,y,z` and row-major values [`write_path_demo`] writes (`t` = the sample
+/// index when the demonstration has no time stamps).
+pub(crate) fn path_demo_columns(demo: &PathDemo) -> (Vec<String>, Vec<f64>) {
     let mut values = Vec::with_capacity(demo.positions.len() * 4);
     for (i, p) in demo.positions.iter().enumerate() {
         let t = demo.times.as_ref().map_or(i as f64, |t| t[i]);
         values.extend_from_slice(&[t, p[0], p[1], p[2]]);
     }
     let cols: Vec<String> = ["t", "x", "y", "z"].iter().map(|s| s.to_string()).collect();
-    crate::learning::data::write_numeric(path, &cols, &values)
+    (cols, values)
 }
 
 #[cfg(test)]

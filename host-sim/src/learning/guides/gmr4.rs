@@ -31,7 +31,7 @@ use nalgebra::{DMatrix, Matrix3, Vector3};
 use shared::wire::cov::pack3;
 use shared::wire::table::{GUIDE_CAPACITY, GUIDE_TABLE_MAX_LEN, GuideSample, GuideTable};
 
-use crate::learning::data::read_numeric;
+use crate::learning::data::{Numeric, parse_numeric, read_numeric};
 use crate::learning::dtw::{dtw, matched_ranges, reference_index};
 use crate::learning::em::{EmOptions, EmReport, Gmm, Init, fit};
 use crate::learning::error::{LearnError, Result};
@@ -269,7 +269,19 @@ impl PathDemo {
 /// [`LearnError::BadHeader`] (no `x`, `y` or `z`), [`LearnError::TimeNotIncreasing`],
 /// [`LearnError::TooFewSamples`] (fewer than 2 rows).
 pub fn read_path_demo(path: &Path) -> Result<PathDemo> {
-    let table = read_numeric(path)?;
+    path_demo_from(read_numeric(path)?, path)
+}
+
+/// [`read_path_demo`] on the bytes of a file (`path` names it in errors and in
+/// [`PathDemo::name`]).
+///
+/// # Errors
+/// As [`read_path_demo`], without [`LearnError::Io`] for opening the file.
+pub fn parse_path_demo(bytes: &[u8], path: &Path) -> Result<PathDemo> {
+    path_demo_from(parse_numeric(bytes, path)?, path)
+}
+
+fn path_demo_from(table: Numeric, path: &Path) -> Result<PathDemo> {
     let col = |name: &str| table.columns.iter().position(|c| c == name);
     let (Some(x), Some(y), Some(z)) = (col("x"), col("y"), col("z")) else {
         return Err(LearnError::BadHeader {

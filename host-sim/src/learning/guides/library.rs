@@ -162,7 +162,15 @@ fn corrupt(path: &Path, reason: impl std::fmt::Display) -> LearnError {
 
 fn read_guide_file(path: &Path) -> Result<Entry> {
     let text = std::fs::read_to_string(path).map_err(|e| LearnError::io(path, e))?;
-    let file: GuideFile = serde_json::from_str(&text).map_err(|e| corrupt(path, e))?;
+    parse_guide_file(&text, path)
+}
+
+/// Parses and checks the text of the guide file at `path` (its name must match the guide's).
+///
+/// # Errors
+/// [`LearnError::CorruptLibrary`] naming `path`.
+pub(crate) fn parse_guide_file(text: &str, path: &Path) -> Result<Entry> {
+    let file: GuideFile = serde_json::from_str(text).map_err(|e| corrupt(path, e))?;
     if file.format != FORMAT {
         return Err(corrupt(
             path,
@@ -191,6 +199,43 @@ fn read_guide_file(path: &Path) -> Result<Entry> {
     }
     let gmm = file.current().gmm().map_err(|e| corrupt(path, e))?;
     Ok(Entry { file, gmm })
+}
+
+/// Parses and checks the text of the index at `path`: the guide names in order.
+///
+/// # Errors
+/// [`LearnError::CorruptLibrary`] naming `path` (bad JSON, another format, duplicate or
+/// invalid names).
+pub(crate) fn parse_index(text: &str, path: &Path) -> Result<Vec<String>> {
+    let idx: IndexFile = serde_json::from_str(text).map_err(|e| corrupt(path, e))?;
+    if idx.format != FORMAT {
+        return Err(corrupt(path, format!("format {}", idx.format)));
+    }
+    let unique: BTreeSet<&String> = idx.guides.iter().collect();
+    if unique.len() != idx.guides.len() || !idx.guides.iter().all(|n| valid_name(n)) {
+        return Err(corrupt(path, "duplicate or invalid guide names"));
+    }
+    Ok(idx.guides)
+}
+
+/// The text of a guide file (pretty JSON), as [`Library`] writes it.
+///
+/// # Errors
+/// [`LearnError::InvalidModel`] when serde_json refuses a value.
+pub(crate) fn guide_file_json(file: &GuideFile) -> Result<String> {
+    serde_json::to_string_pretty(file).map_err(|e| LearnError::InvalidModel(e.to_string()))
+}
+
+/// The text of the index listing `guides` in order, as [`Library`] writes it.
+///
+/// # Errors
+/// [`LearnError::InvalidModel`] when serde_json refuses a value.
+pub(crate) fn index_json(guides: Vec<String>) -> Result<String> {
+    let idx = IndexFile {
+        format: FORMAT,
+        guides,
+    };
+    serde_json::to_string_pretty(&idx).map_err(|e| LearnError::InvalidModel(e.to_string()))
 }
 
 /// Writes `bytes` to `path` crash-safely (module doc). With `fail`, writes half of the bytes
@@ -251,18 +296,7 @@ impl Library {
         std::fs::create_dir_all(dir).map_err(|e| LearnError::io(dir, e))?;
         let index_path = dir.join(INDEX);
         let mut order: Vec<String> = match std::fs::read_to_string(&index_path) {
-            Ok(text) => {
-                let idx: IndexFile =
-                    serde_json::from_str(&text).map_err(|e| corrupt(&index_path, e))?;
-                if idx.format != FORMAT {
-                    return Err(corrupt(&index_path, format!("format {}", idx.format)));
-                }
-                let unique: BTreeSet<&String> = idx.guides.iter().collect();
-                if unique.len() != idx.guides.len() || !idx.guides.iter().all(|n| valid_name(n)) {
-                    return Err(corrupt(&index_path, "duplicate or invalid guide names"));
-                }
-                idx.guides
-            }
+            Ok(text) => parse_index(&text, &index_path)?,
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => Vec::new(),
             Err(e) => return Err(LearnError::io(&index_path, e)),
         };
@@ -345,18 +379,12 @@ impl Library {
     }
 
     fn write_guide(&mut self, file: &GuideFile) -> Result<()> {
-        let text = serde_json::to_string_pretty(file)
-            .map_err(|e| LearnError::InvalidModel(e.to_string()))?;
+        let text = guide_file_json(file)?;
         self.write(&format!("{}{GUIDE_SUFFIX}", file.name), text.as_bytes())
     }
 
     fn write_index(&mut self) -> Result<()> {
-        let idx = IndexFile {
-            format: FORMAT,
-            guides: self.entries.iter().map(|e| e.file.name.clone()).collect(),
-        };
-        let text = serde_json::to_string_pretty(&idx)
-            .map_err(|e| LearnError::InvalidModel(e.to_string()))?;
+        let text = index_json(self.entries.iter().map(|e| e.file.name.clone()).collect())?;
         self.write(INDEX, text.as_bytes())
     }
 
