@@ -989,6 +989,45 @@ fn table_receiver_nacks() {
     assert_eq!((ack.kind, got), (TableKind::Guide(2), &data[..]));
 }
 
+/// Regression (fuzz target `table_receiver`): the receiver took a chunk at the previous
+/// sequence number as a retransmission whenever its bytes matched the *tail* of what had
+/// arrived — an empty chunk always did, also before any chunk (seq `u16::MAX`) — instead of
+/// only the whole last chunk as documented; the others are `OutOfOrder`.
+#[test]
+fn only_the_whole_last_chunk_is_a_retransmission() {
+    let data: Vec<u8> = (0..100u8).collect();
+    let msgs: Vec<Message> = table::upload(TableKind::Trajectory, 3, &data)
+        .unwrap()
+        .collect();
+    let Message::TableBegin(b) = msgs[0] else {
+        panic!()
+    };
+    let Message::TableChunk(first) = msgs[1].clone() else {
+        panic!()
+    };
+    let nack = Err(TableNack {
+        version: 3,
+        reason: NackReason::OutOfOrder,
+    });
+    let chunk = |seq: u16, bytes: &[u8]| TableChunk {
+        version: 3,
+        seq,
+        bytes: heapless::Vec::from_slice(bytes).unwrap(),
+    };
+    let mut rx = TableReceiver::<256>::new();
+    // Before any chunk, nothing can be repeated.
+    rx.begin(&b).unwrap();
+    assert_eq!(rx.chunk(&chunk(u16::MAX, &[])), nack);
+    // After chunk 0: the whole chunk again is ignored, an empty or shorter tail is not.
+    for bad in [&[][..], &first.bytes[50..], &first.bytes[1..]] {
+        rx.begin(&b).unwrap();
+        rx.chunk(&first).unwrap();
+        assert_eq!(rx.chunk(&first), Ok(()));
+        assert_eq!(rx.chunk(&chunk(0, bad)), nack, "{} bytes", bad.len());
+        assert_eq!(rx.pending(), None);
+    }
+}
+
 // ---- configuration upload ----
 
 fn config_bytes(c: &Config) -> Vec<u8> {

@@ -299,6 +299,9 @@ pub struct TableReceiver<const CAP: usize> {
     begin: Option<TableBegin>,
     next_seq: u16,
     len: usize,
+    /// Where the last chunk taken starts in `buf` (`None` before the first chunk of an
+    /// upload): a retransmission must repeat exactly that chunk, not any tail of the bytes.
+    last_start: Option<usize>,
     buf: [u8; CAP],
 }
 
@@ -315,6 +318,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
             begin: None,
             next_seq: 0,
             len: 0,
+            last_start: None,
             buf: [0; CAP],
         }
     }
@@ -334,6 +338,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
         self.begin = None;
         self.next_seq = 0;
         self.len = 0;
+        self.last_start = None;
     }
 
     fn nack(&mut self, version: u16, reason: NackReason) -> TableNack {
@@ -357,6 +362,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
         self.begin = Some(*b);
         self.next_seq = 0;
         self.len = 0;
+        self.last_start = None;
         Ok(())
     }
 
@@ -375,11 +381,12 @@ impl<const CAP: usize> TableReceiver<CAP> {
         };
         if c.seq != self.next_seq {
             // The chunk just taken, delivered again (a retransmission after a missed ACK):
-            // the same bytes at the same place, nothing to do.
+            // the same bytes at the same place, nothing to do. Only that whole chunk: an
+            // empty chunk or a tail of it is "repeated with other bytes" (found by the
+            // `table_receiver` fuzz target).
             let again = c.seq.wrapping_add(1) == self.next_seq
                 && self
-                    .len
-                    .checked_sub(c.bytes.len())
+                    .last_start
                     .and_then(|start| self.buf.get(start..self.len))
                     .is_some_and(|last| last == c.bytes.as_slice());
             if again {
@@ -393,6 +400,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
             Some(d) if end <= total => d.copy_from_slice(&c.bytes),
             _ => return Err(self.nack(c.version, NackReason::TooLong)),
         }
+        self.last_start = Some(self.len);
         self.len = end;
         self.next_seq = self.next_seq.wrapping_add(1);
         Ok(())
