@@ -89,6 +89,14 @@ pub enum GuideError {
         /// Index of the offending sample.
         index: usize,
     },
+    /// The rail between samples `index` and `index + 1` cannot be evaluated in `f32`: its
+    /// means, derivatives or covariances are so large, or its phase step so small, that
+    /// [`GuideTable::eval`] would overflow to ∞ or NaN (a rail the controller could never
+    /// use, so it is refused at upload instead of acknowledged).
+    Unrepresentable {
+        /// Index of the segment's first sample.
+        index: usize,
+    },
 }
 
 /// Guide slot index out of `0..MAX_GUIDES`.
@@ -112,6 +120,40 @@ pub struct RailPoint {
     pub j: Vector3<f32>,
     /// Conditional covariance `Σ_vm` (eq. (17)), m².
     pub cov: Matrix3<f32>,
+}
+
+/// The largest magnitude any term of [`GuideTable::eval`] may reach: a quarter of `f32`'s
+/// range, so that its sums of up to four terms (and their rounding) stay finite.
+const RAIL_LIMIT: f64 = f32::MAX as f64 / 4.0;
+
+/// Whether `eval` stays finite on the segment `[a.s, b.s]` for every phase: bounds, in
+/// `f64`, of each coordinate of the Hermite position (basis functions at most 1 in magnitude),
+/// of the tangent (`|d00| ≤ 1.5`, divided by the phase step `h`; `|d10|, |d11| ≤ 1`) and of
+/// the interpolated covariance, all within [`RAIL_LIMIT`]; also `1.5 / h` itself, which
+/// `eval` computes (a subnormal `h` would give ∞, and `0 · ∞` NaN, even for equal means). A
+/// zero-length segment is never evaluated between its ends.
+fn representable(a: &Knot, b: &Knot) -> bool {
+    let h = f64::from(b.s - a.s);
+    if h <= 0.0 {
+        return true;
+    }
+    let slope = 1.5 / h;
+    let coords = a
+        .mean
+        .iter()
+        .zip(b.mean.iter())
+        .zip(a.dmean.iter().zip(b.dmean.iter()));
+    slope <= RAIL_LIMIT
+        && coords.into_iter().all(|((&ma, &mb), (&da, &db))| {
+            let (ma, mb, da, db) = (f64::from(ma), f64::from(mb), f64::from(da), f64::from(db));
+            let x = ma.abs() + mb.abs() + h * (da.abs() + db.abs());
+            let j = (ma - mb).abs() * slope + da.abs() + db.abs();
+            x <= RAIL_LIMIT && j <= RAIL_LIMIT
+        })
+        && a.cov
+            .iter()
+            .chain(b.cov.iter())
+            .all(|&c| f64::from(c).abs() <= RAIL_LIMIT)
 }
 
 /// A validated guide table (one rail).
@@ -161,9 +203,17 @@ impl GuideTable {
                 .map_err(|_| GuideError::TooLarge)?;
         }
         match (knots.first(), knots.last()) {
-            (Some(a), Some(b)) if b.s > a.s => Ok(Self { knots, version }),
-            _ => Err(GuideError::ZeroLength),
+            (Some(a), Some(b)) if b.s > a.s => {}
+            _ => return Err(GuideError::ZeroLength),
         }
+        for (index, w) in knots.windows(2).enumerate() {
+            if let [a, b] = w
+                && !representable(a, b)
+            {
+                return Err(GuideError::Unrepresentable { index });
+            }
+        }
+        Ok(Self { knots, version })
     }
 
     /// The upload version this table came with.

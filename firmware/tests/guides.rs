@@ -423,6 +423,57 @@ fn invalid_guide_tables_are_rejected_with_a_reason() {
     assert!(c.remove_guide(MAX_GUIDES).is_err());
 }
 
+/// Regression (fuzz target `guide_table`): a table of finite, in-range values whose rail
+/// overflows `f32` was accepted — means near ±1.3e38 with their derivative (the fuzzer's
+/// case: `eval` gave z = −1.27e38 and a tangent of −∞), or a phase step of a subnormal, where
+/// `d00 / h` is ∞ and equal means give NaN. Such a guide could never act (every tick flagged
+/// it non-finite) yet was acknowledged; it is now refused, and every accepted rail evaluates
+/// finite everywhere.
+#[test]
+fn rails_that_overflow_f32_are_rejected() {
+    let good = line(
+        Vector3::zeros(),
+        Vector3::x(),
+        4,
+        Matrix3::identity() * 1e-4,
+    );
+    let mut huge = good.clone();
+    huge[1].mean[2] = -1.3e38;
+    huge[1].dmean[2] = -1.0e38;
+    assert_eq!(
+        GuideTable::from_samples(0, &huge).err(),
+        Some(GuideError::Unrepresentable { index: 0 })
+    );
+    let mut short = good.clone();
+    short[1].s = short[0].s + f32::from_bits(1); // 1.4e-45 after 0
+    assert_eq!(short[1].s - short[0].s, f32::from_bits(1));
+    assert_eq!(
+        GuideTable::from_samples(0, &short).err(),
+        Some(GuideError::Unrepresentable { index: 0 })
+    );
+    let mut big_cov = good.clone();
+    big_cov[3].cov_upper = [3e38, 0.0, 0.0, 3e38, 0.0, 3e38];
+    assert_eq!(
+        GuideTable::from_samples(0, &big_cov).err(),
+        Some(GuideError::Unrepresentable { index: 2 })
+    );
+    // Large but representable (kilometres, a phase step of 1e-6) is still a rail, and it
+    // evaluates finite everywhere.
+    let mut far = good.clone();
+    far[2].mean = [1e3, -1e3, 1e3];
+    far[2].s = far[1].s + 1e-6;
+    let t = GuideTable::from_samples(0, &far).unwrap();
+    for i in 0..=1000 {
+        let p = t.eval(i as f32 / 1000.0);
+        assert!(
+            p.x.iter()
+                .chain(p.j.iter())
+                .chain(p.cov.iter())
+                .all(|v| v.is_finite())
+        );
+    }
+}
+
 #[test]
 fn config_validation_covers_the_guide_parameters() {
     for (name, c) in [
