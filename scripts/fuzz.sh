@@ -15,12 +15,14 @@
 #   --summary FILE  also write the summary table, with the toolchain versions, to FILE
 #   --keep-corpus D keep the grown corpora in D/<target> (default: a temporary folder,
 #                   removed at the end)
-#   targets         default: every target of `cargo fuzz list`
+#   targets         default: every target of `cargo fuzz list`; `name:S` runs that target S
+#                   seconds instead of N (the long run gives slow targets more time)
 #
 # The committed corpus (fuzz/corpus/<target>) is only read: the run starts from a copy, so
 # CI leaves the tree clean. Crash inputs land in fuzz/artifacts/<target>/ (ignored by git);
-# reproduce one with `fuzz/target/x86_64-unknown-linux-gnu/release/<target> <file>` or
-# `cargo +nightly fuzz run -O <target> <file>` in fuzz/. The build honours CARGO_BUILD_JOBS.
+# reproduce one with `fuzz/target/x86_64-unknown-linux-gnu/release/<target> <file>` (with
+# --sanitizer none: fuzz/target/sanitizer-none/…) or `cargo +nightly fuzz run -O <target>
+# <file>` in fuzz/. The build honours CARGO_BUILD_JOBS.
 set -euo pipefail
 orig=$PWD
 cd "$(dirname "$0")/../fuzz"
@@ -49,20 +51,25 @@ case $sanitizer in address|none) ;; *) echo "fuzz.sh: --sanitizer address|none" 
 if [ ${#targets[@]} -eq 0 ]; then
   mapfile -t targets < <(cargo +nightly fuzz list)
 fi
+specs=("${targets[@]}")
+targets=("${targets[@]%%:*}")
 
 build_start=$(date +%s)
 echo "== building ${#targets[@]} targets (cargo +nightly fuzz build -O -s $sanitizer) =="
-cargo +nightly fuzz build -O -s "$sanitizer"
+# Each sanitizer in its own target folder: switching would otherwise rebuild everything.
+target_dir=target
+[ "$sanitizer" = none ] && target_dir=target/sanitizer-none
+cargo +nightly fuzz build -O -s "$sanitizer" --target-dir "$target_dir"
 echo "build: $(( $(date +%s) - build_start )) s"
 
 triple=$(rustc +nightly -vV | sed -n 's/^host: //p')
-bin_dir=target/$triple/release
+bin_dir=$target_dir/$triple/release
 work=$(mktemp -d "${TMPDIR:-/tmp}/vf-fuzz.XXXXXX")
 trap 'rm -rf "$work"' EXIT
 
 # One target: its corpus copy, its log, its result line in $work/result/<target>.
 run_one() {
-  local t=$1 exe=$bin_dir/$1 corpus before after start elapsed rc=0 execs crashes rate log
+  local t=$1 secs=$2 exe=$bin_dir/$1 corpus before after start elapsed rc=0 execs crashes rate log
   corpus=${keep:+$keep/$t}
   corpus=${corpus:-$work/corpus/$t}
   log=$work/logs/$t.log
@@ -71,7 +78,7 @@ run_one() {
   before=$(find "artifacts/$t" -maxdepth 1 -type f | wc -l)
   start=$(date +%s.%N)
   # -timeout: an input that takes 10 s is a hang (libFuzzer's default is 20 minutes).
-  "$exe" -max_total_time="$seconds" -timeout=10 -print_final_stats=1 \
+  "$exe" -max_total_time="$secs" -timeout=10 -print_final_stats=1 \
     -artifact_prefix="$PWD/artifacts/$t/" "$corpus" > "$log" 2>&1 || rc=$?
   elapsed=$(echo "$(date +%s.%N) - $start" | bc)
   execs=$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -1)
@@ -97,16 +104,19 @@ run_one() {
 
 mkdir -p "$work/logs" "$work/result"
 echo
-echo "== fuzzing ${#targets[@]} targets, ${seconds} s each, $jobs at a time =="
+echo "== fuzzing ${#targets[@]} targets, $jobs at a time =="
 running=0
-for t in "${targets[@]}"; do
+for spec in "${specs[@]}"; do
+  t=${spec%%:*}
+  secs=$seconds
+  [ "$spec" != "$t" ] && secs=${spec#*:}
   [ -x "$bin_dir/$t" ] || { echo "fuzz.sh: no binary $bin_dir/$t" >&2; exit 2; }
   if [ "$running" -ge "$jobs" ]; then
     wait -n
     running=$((running - 1))
   fi
-  echo "   $t"
-  run_one "$t" &
+  echo "   $t ($secs s)"
+  run_one "$t" "$secs" &
   running=$((running + 1))
 done
 wait
@@ -132,7 +142,7 @@ echo "== summary (sanitizer: $sanitizer, $jobs target(s) at a time) =="
 table
 if [ -n "$summary" ]; then
   {
-    echo "# scripts/fuzz.sh --seconds $seconds --jobs $jobs --sanitizer $sanitizer ${targets[*]}"
+    echo "# scripts/fuzz.sh --seconds $seconds --jobs $jobs --sanitizer $sanitizer ${specs[*]}"
     echo "# $(date -u +%Y-%m-%dT%H:%M:%SZ), $(nproc) cores, commit $(git rev-parse --short HEAD)"
     echo "# $(rustc +nightly --version); $(cargo +nightly fuzz --version)"
     echo "# build profile: release + debug assertions + overflow checks (fuzz/Cargo.toml)"
