@@ -188,6 +188,34 @@ fn table_receiver() {
         },
         e,
     );
+    // The input that found the retransmission defect (an empty chunk at the previous
+    // sequence number was ignored instead of nacked OutOfOrder).
+    typed(
+        &d,
+        "regress-empty-retransmission",
+        &Input {
+            payload: Payload::Raw((0..60u8).collect()),
+            ops: vec![
+                Op::Begin {
+                    kind: kind(TableKind::Trajectory),
+                    version: 2,
+                    len: Announce::Payload,
+                    crc: Announce::Payload,
+                },
+                Op::Chunk {
+                    version: None,
+                    seq: Seq::Next,
+                    bytes: Bytes::NextSlice,
+                },
+                Op::Chunk {
+                    version: None,
+                    seq: Seq::Prev,
+                    bytes: Bytes::Raw(vec![]),
+                },
+            ],
+        },
+        e,
+    );
     typed(
         &d,
         "config-invalid",
@@ -286,6 +314,25 @@ fn guide_table() {
             version: 2,
             samples: rail(64, 0.05),
             probes,
+        },
+        e,
+    );
+    // The kind of table that found the overflow defect: a valid rail with one mean and its
+    // derivative near f32's limit.
+    let mut huge = rail(4, 0.0);
+    huge[1].mean[2] = F::Raw(-1.3e38);
+    huge[1].dmean[2] = F::Raw(-1.0e38);
+    typed(
+        &d,
+        "regress-huge-rail",
+        &Input {
+            version: 4,
+            samples: huge,
+            probes: vec![Probe {
+                s: f_unit(0.25),
+                x: [f_milli(0.4), f_milli(0.0), f_milli(0.3)],
+                j_min: F::Milli(1),
+            }],
         },
         e,
     );

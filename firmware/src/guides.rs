@@ -126,6 +126,10 @@ impl core::fmt::Display for GuideError {
                 f,
                 "guide table sample {index} has a covariance that is not positive definite"
             ),
+            GuideError::Unrepresentable { index } => write!(
+                f,
+                "guide table segment from sample {index} would overflow f32 when evaluated"
+            ),
         }
     }
 }
@@ -671,6 +675,7 @@ mod tests {
             GuideError::PhaseDecreasing { index: 3 },
             GuideError::ZeroLength,
             GuideError::NotSpd { index: 3 },
+            GuideError::Unrepresentable { index: 3 },
         ];
         // Exhaustive: a new variant does not compile until it is listed above.
         for e in &all {
@@ -681,7 +686,8 @@ mod tests {
                 | GuideError::PhaseOutOfRange { .. }
                 | GuideError::PhaseDecreasing { .. }
                 | GuideError::ZeroLength
-                | GuideError::NotSpd { .. } => {}
+                | GuideError::NotSpd { .. }
+                | GuideError::Unrepresentable { .. } => {}
             }
         }
         let dyns = all.each_ref().map(|e| e as &dyn core::error::Error);

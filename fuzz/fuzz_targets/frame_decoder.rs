@@ -56,5 +56,8 @@ fuzz_target!(|data: &[u8]| {
         }
     }
     let c = r.counters();
-    assert_eq!(c.frames_ok.wrapping_add(c.errors().wrapping_sub(c.timeout)), pushed);
+    assert_eq!(
+        c.frames_ok.wrapping_add(c.errors().wrapping_sub(c.timeout)),
+        pushed
+    );
 });

@@ -9,8 +9,10 @@
 //! (`Node::configure`, with a trajectory table in the controller where the configuration
 //! needs one), or configured over the bus (configuration, trajectory and guide uploads
 //! acknowledged); four presets (vision, multimodal, guides in co-manipulation, no fixture).
-//! How a node is built and how a message becomes frames lives in [`rig`] alone: the
-//! authenticated protocol (a key for the node, a MAC on some frames) changes only that.
+//! How a node is built and how a message becomes frames lives in [`rig`] alone: the node has
+//! a key, and the bus's other nodes sign the authenticated kinds with it for the freshness
+//! the node announces (so the fuzzer's messages reach the node's logic); raw frames of the
+//! fuzzer carry whatever trailer it makes up, which the MAC rejects.
 //!
 //! Oracles:
 //! - every frame the node sends decodes with the shared decoder (`Reassembler`), and every
@@ -41,6 +43,7 @@ use shared::wire::messages::{
     self, Message, NodeState, Sync, TableAck, TableBegin, TableChunk, TableCommit, TableKind,
     VisionClear, VisionFrameEnd, VisionRemove, status_flags, torque_flags,
 };
+use shared::wire::secoc::{Key, Signer};
 use shared::wire::{Arm, NodeRole, table};
 use shared_fuzz::common::config_bytes;
 use shared_fuzz::inputs::node::{Expert, Fault, Input, Msg, Op, Setup};
@@ -64,27 +67,34 @@ mod rig {
         .expect("the test table is valid")
     }
 
+    /// The key of the node and of the bus's other nodes.
+    pub fn key() -> Key {
+        Key::new([0x2A; 16]).expect("not all 0xFF")
+    }
+
     /// The node of `setup`, at time 0, and the encoder the bus's other nodes use.
-    pub fn build(setup: Setup) -> (Box<Node>, Encoder) {
+    pub fn build(setup: Setup) -> (Box<Node>, Encoder<Signer>) {
         let m = ArmModel::lwr4();
-        let mut enc = Encoder::new();
+        let key = key();
+        let mut enc = Encoder::with_signer(Signer::new(&key));
         let node = match setup {
             Setup::Unconfigured => Node::with_boot(
                 Controller::new(Config::default(), m, m).expect("defaults"),
                 1,
                 7,
+                Some(&key),
             ),
             Setup::Compiled(p) => {
                 let cfg = p.config();
                 let mut c = Controller::new(cfg, m, m).expect("presets validate");
                 c.set_table(trajectory_table(0));
-                let mut n = Node::with_boot(c, 1, 7);
+                let mut n = Node::with_boot(c, 1, 7, Some(&key));
                 n.configure(cfg).expect("presets are inside the envelope");
                 n
             }
             Setup::Uploaded(p) => {
                 let c = Controller::new(Config::default(), m, m).expect("defaults");
-                let mut n = Node::with_boot(c, 1, 7);
+                let mut n = Node::with_boot(c, 1, 7, Some(&key));
                 let cfg = p.config();
                 let mut uploads = vec![(TableKind::Config, config_bytes(&cfg))];
                 if cfg.enable.trajectory {
@@ -100,7 +110,7 @@ mod rig {
                 for (kind, bytes) in uploads {
                     let mut acked = false;
                     for msg in table::upload(kind, 1, &bytes).expect("a small table") {
-                        for f in frames(&mut enc, &msg) {
+                        for f in frames(&mut enc, &n, &msg) {
                             n.receive(&f, 0, &mut |o: &Frame| {
                                 if let Ok(Some(Message::TableAck(_))) = rx.push(o, 0) {
                                     acked = true;
@@ -120,8 +130,10 @@ mod rig {
     /// The frames of `msg` as its sender puts them on the bus. A joint state with a
     /// non-finite value (which the encoder refuses) is written with a valid CRC by hand, as
     /// a faulty drive would send it.
-    pub fn frames(enc: &mut Encoder, msg: &Message) -> Vec<Frame> {
+    pub fn frames(enc: &mut Encoder<Signer>, node: &Node, msg: &Message) -> Vec<Frame> {
         let mut out = Vec::new();
+        // The senders follow the freshness (boot, epoch) the node announces.
+        enc.signer_mut().observe(node.freshness());
         if enc.encode(msg, &mut |f: Frame| out.push(f)).is_err()
             && let Message::JointState(s) = msg
         {
@@ -184,7 +196,7 @@ impl Snapshot {
 /// The harness: the node, the bus's other end, the clock and the oracles' memory.
 struct Bench {
     node: Box<Node>,
-    enc: Encoder,
+    enc: Encoder<Signer>,
     rx: Reassembler<4>,
     now: u64,
     /// The simulator's tick (the next SYNC).
@@ -218,7 +230,7 @@ impl Bench {
     }
 
     fn deliver(&mut self, msg: &Message) {
-        for f in rig::frames(&mut self.enc, msg) {
+        for f in rig::frames(&mut self.enc, &self.node, msg) {
             self.deliver_frame(&f);
         }
     }
@@ -265,6 +277,8 @@ impl Bench {
                 boot: *boot,
                 safe_reasons: 0,
                 heartbeat_lost: 0,
+                epoch: 0,
+                key_check: 0,
             }),
             Msg::Begin {
                 kind,
