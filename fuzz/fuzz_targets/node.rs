@@ -298,7 +298,7 @@ impl Bench {
             } => Message::TableChunk(TableChunk {
                 version: *version,
                 seq: *seq,
-                bytes: heapless::Vec::from_slice(&bytes[..bytes.len().min(56)])
+                bytes: heapless::Vec::from_slice(&bytes[..bytes.len().min(messages::TABLE_CHUNK_LEN)])
                     .expect("cut to a chunk"),
             }),
             Msg::Commit { version } => Message::TableCommit(TableCommit { version: *version }),
