@@ -50,8 +50,8 @@ echo "16 experts, M4F, max instructions per tick: $maxnf without a camera frame 
 }
 # Authentication (docs/security.md, docs/deploy.md): the node receiving the signed frames of a
 # 16-expert camera-frame tick (37 frames) and ticking, with the key provisioned by QEMU's
-# loader. Measured with rustc 1.95 / QEMU 7.2: 768,240 instructions to receive them, of which
-# 694,880 are the AES-CMAC (RustCrypto `aes` fixslice, no AES hardware), 61,400 for the node's
+# loader. Measured with rustc 1.95 / QEMU 7.2: 768,200 instructions to receive them, of which
+# 694,960 are the AES-CMAC (RustCrypto `aes` fixslice, no AES hardware), 61,400 for the node's
 # tick. The bound is 2 % above the receive figure.
 BOUND_16_FRAME_RECEIVE=${BOUND_16_FRAME_RECEIVE:-784000}
 sec=$(grep '^secoc ' "$log" || true)
