@@ -187,9 +187,10 @@ pub fn compute(
         if seg2_lo > seg2_hi {
             continue;
         }
-        let seg2 = seg2_ideal.clamp(seg2_lo, seg2_hi);
+        // max/min, not clamp: clamp's min > max panic would stay in the image.
+        let seg2 = seg2_ideal.max(seg2_lo).min(seg2_hi);
         let seg1 = q - 1 - seg2;
-        let sjw = seg2.clamp(limits.sjw.0, limits.sjw.1);
+        let sjw = seg2.max(limits.sjw.0).min(limits.sjw.1);
         let t = BitTiming {
             prescaler,
             seg1,

@@ -7,6 +7,8 @@
 //! when the loop has fallen whole periods behind (a stall), those periods are skipped, not
 //! caught up in a burst, and counted.
 
+use core::num::NonZeroU64;
+
 /// What one tick's completion means.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Outcome {
@@ -19,7 +21,7 @@ pub struct Outcome {
 /// Deadlines at a fixed period.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Schedule {
-    period_us: u64,
+    period_us: NonZeroU64,
     deadline_us: u64,
     misses: u64,
 }
@@ -27,10 +29,13 @@ pub struct Schedule {
 impl Schedule {
     /// The first deadline one period after `start_us`; a period of 0 is taken as 1 µs.
     pub const fn new(start_us: u64, period_us: u64) -> Self {
-        let period_us = if period_us == 0 { 1 } else { period_us };
+        let period_us = match NonZeroU64::new(period_us) {
+            Some(p) => p,
+            None => NonZeroU64::MIN,
+        };
         Self {
             period_us,
-            deadline_us: start_us.saturating_add(period_us),
+            deadline_us: start_us.saturating_add(period_us.get()),
             misses: 0,
         }
     }
@@ -42,7 +47,7 @@ impl Schedule {
 
     /// The period.
     pub const fn period(&self) -> u64 {
-        self.period_us
+        self.period_us.get()
     }
 
     /// Deadline misses so far (late ticks plus skipped periods).
@@ -52,20 +57,22 @@ impl Schedule {
 
     /// The tick of the current deadline completed at `done_us`: advances to the next deadline.
     pub fn finish(&mut self, done_us: u64) -> Outcome {
-        let end = self.deadline_us.saturating_add(self.period_us);
+        let period = self.period_us.get();
+        let end = self.deadline_us.saturating_add(period);
         let in_time = done_us <= end;
         if !in_time {
             self.misses = self.misses.saturating_add(1);
         }
-        self.deadline_us = self.deadline_us.saturating_add(self.period_us);
+        self.deadline_us = self.deadline_us.saturating_add(period);
         let mut skipped = 0;
-        let next_end = self.deadline_us.saturating_add(self.period_us);
+        let next_end = self.deadline_us.saturating_add(period);
         if done_us > next_end {
+            // Division by a NonZeroU64: no division-by-zero panic path in the image.
             skipped = (done_us - self.deadline_us) / self.period_us;
             self.misses = self.misses.saturating_add(skipped);
             self.deadline_us = self
                 .deadline_us
-                .saturating_add(skipped.saturating_mul(self.period_us));
+                .saturating_add(skipped.saturating_mul(period));
         }
         Outcome { in_time, skipped }
     }
