@@ -353,7 +353,41 @@ impl Controller {
         input: ArmModel<f32>,
         env: Envelope,
     ) -> Result<Self, ConfigError> {
-        let mut c = Self {
+        let mut c = Self::blank(cfg, remote, input, env);
+        c.set_config(cfg)?;
+        Ok(c)
+    }
+
+    /// [`Controller::new`] built where it lives: a target keeps its controller (60 KB) in a
+    /// static, and a by-value constructor would pass it through the stack (twice, with the
+    /// `Result`). The fields are written straight into `slot`, then configured there.
+    ///
+    /// # Errors
+    /// As [`Controller::new`]; `slot` then holds an unconfigured controller the caller must
+    /// not use (it stays a `MaybeUninit` to them).
+    pub fn place(
+        slot: &mut core::mem::MaybeUninit<Self>,
+        cfg: Config,
+        remote: ArmModel<f32>,
+        input: ArmModel<f32>,
+    ) -> Result<&mut Self, ConfigError> {
+        let c = slot.write(Self::blank(cfg, remote, input, Envelope::COMPILED));
+        c.set_config(cfg)?;
+        Ok(c)
+    }
+
+    /// [`Controller::blank`] in the compiled envelope, for [`crate::node::Node::place`]: the
+    /// caller must call [`Controller::set_config`] before the first tick.
+    #[inline(always)]
+    pub(crate) fn blank_compiled(cfg: Config, remote: ArmModel<f32>, input: ArmModel<f32>) -> Self {
+        Self::blank(cfg, remote, input, Envelope::COMPILED)
+    }
+
+    /// The fields before [`Controller::set_config`]; inlined into [`Controller::place`] so
+    /// that the optimiser writes them into the slot instead of a temporary.
+    #[inline(always)]
+    fn blank(cfg: Config, remote: ArmModel<f32>, input: ArmModel<f32>, env: Envelope) -> Self {
+        Self {
             cfg,
             x_targ: Pose::identity(),
             reg: Pose::identity(),
@@ -373,9 +407,7 @@ impl Controller {
             dissipated: 0.0,
             plausible: [Plausible::default(); 2],
             env,
-        };
-        c.set_config(cfg)?;
-        Ok(c)
+        }
     }
 
     /// Two LWR4 models with the default configuration.

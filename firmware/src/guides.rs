@@ -457,6 +457,7 @@ fn ramp(x: f32, target: f32, dt: f32, fade: f32) -> f32 {
 
 impl GuideLibrary {
     /// An empty library.
+    #[inline(always)]
     pub fn new() -> Self {
         Self::default()
     }

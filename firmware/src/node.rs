@@ -60,6 +60,7 @@ use crate::guides::{GuideTable, MAX_GUIDES};
 use crate::trajectory::TrajectoryTable;
 use crate::vision::MAX_EXPERTS;
 use shared::bus::BusHealth;
+use shared::kinematics::ArmModel;
 use shared::wire::cov::unpack6;
 use shared::wire::messages::{safe_reasons, tick16, tick16_delta};
 
@@ -184,6 +185,42 @@ impl Node {
         boot: u32,
         key: Option<&Key>,
     ) -> Self {
+        Self::around(controller, status_divider, boot, key)
+    }
+
+    /// [`Node::with_boot`] built where it lives, around a controller with the default
+    /// configuration for the arm models `remote` and `input`: a target keeps its node
+    /// (≈ 100 KB with the controller, the upload buffers and the staged experts) in a static,
+    /// and the by-value constructors would pass it through the stack. The node holds its safe
+    /// state until configured, as after [`Node::with_boot`].
+    ///
+    /// # Errors
+    /// [`crate::config::ConfigError`] if the default configuration does not fit the arm
+    /// models or the compiled envelope (never for the LWR4 models); `slot` must then not be
+    /// used.
+    pub fn place<'a>(
+        slot: &'a mut core::mem::MaybeUninit<Self>,
+        remote: ArmModel<f32>,
+        input: ArmModel<f32>,
+        status_divider: u32,
+        boot: u32,
+        key: Option<&Key>,
+    ) -> Result<&'a mut Self, crate::config::ConfigError> {
+        let cfg = crate::Config::default();
+        let node = slot.write(Self::around(
+            Controller::blank_compiled(cfg, remote, input),
+            status_divider,
+            boot,
+            key,
+        ));
+        node.controller.set_config(cfg)?;
+        Ok(node)
+    }
+
+    /// The fields around `controller`; inlined into [`Node::place`] so that the optimiser
+    /// writes them into the slot instead of a temporary.
+    #[inline(always)]
+    fn around(controller: Controller, status_divider: u32, boot: u32, key: Option<&Key>) -> Self {
         Self {
             controller,
             reasm: Reassembler::with_verifier(
@@ -289,6 +326,13 @@ impl Node {
     /// The controller.
     pub fn controller(&self) -> &Controller {
         &self.controller
+    }
+
+    /// The controller, mutable: the timing and golden workloads (feature `workloads`) drive
+    /// the node's own controller, so a target needs one static of ≈ 100 KB, not two.
+    #[cfg(feature = "workloads")]
+    pub fn controller_mut(&mut self) -> &mut Controller {
+        &mut self.controller
     }
 
     /// The wire decoder's counters (frames accepted and every error kind).

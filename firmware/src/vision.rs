@@ -67,15 +67,17 @@ impl core::error::Error for ExpertError {}
 
 /// The tracked connector experts, in fixed capacity.
 ///
-/// The slots are allocated once and written in place: a camera frame re-validates and
-/// factorises every expert it carries, and on the Cortex-M4F moving a new 328-byte
-/// [`Expert`] through `Result` and into a `Vec` cost about as much as the factorisation
-/// itself (`memcpy` calls). The order of the experts is that of a `heapless::Vec` with
+/// The slots are written in place: a camera frame re-validates and factorises every
+/// expert it carries, and on the Cortex-M4F moving a new 328-byte [`Expert`] through
+/// `Result` and into a `Vec` cost about as much as the factorisation itself (`memcpy`
+/// calls). A slot is created (pushed) the first time the set grows that far and reused from
+/// then on, so an empty set is built without writing its storage (a target's node is a
+/// static built in place). The order of the experts is that of a `heapless::Vec` with
 /// `push`, `swap_remove` and `retain`, so the moment matching sums in the same order.
 #[derive(Debug, Clone)]
 pub struct ExpertSet {
-    /// `slots[..len]` are the experts; the rest are spare storage.
-    slots: [Expert; MAX_EXPERTS],
+    /// `slots[..len]` are the experts; the rest are spare storage from earlier experts.
+    slots: Vec<Expert, MAX_EXPERTS>,
     len: usize,
 }
 
@@ -87,13 +89,10 @@ impl Default for ExpertSet {
 
 impl ExpertSet {
     /// An empty set.
+    #[inline(always)]
     pub fn new() -> Self {
         Self {
-            slots: [Expert {
-                id: 0,
-                received_us: 0,
-                gaussian: Gaussian::standard(),
-            }; MAX_EXPERTS],
+            slots: Vec::new(),
             len: 0,
         }
     }
@@ -102,7 +101,7 @@ impl ExpertSet {
     /// the bound lets it drop the index checks, and with them the panic paths).
     #[inline]
     fn n(&self) -> usize {
-        self.len.min(MAX_EXPERTS)
+        self.len.min(self.slots.len())
     }
 
     /// The experts currently held.
@@ -143,9 +142,7 @@ impl ExpertSet {
             None => (self.slots.get_mut(n), true),
         };
         let Some(slot) = slot else {
-            // Full: an invalid update is still reported as invalid.
-            Gaussian::new(pose, cov).map_err(ExpertError::Invalid)?;
-            return Err(ExpertError::Full);
+            return self.grow(id, now_us, pose, &cov);
         };
         slot.gaussian
             .set(pose, &cov)
@@ -155,6 +152,31 @@ impl ExpertSet {
         if new {
             self.len = n + 1;
         }
+        Ok(())
+    }
+
+    /// [`ExpertSet::upsert`] of a new expert when no spare slot exists: a new slot if the
+    /// capacity allows (an invalid update is still reported as invalid). Out of line and
+    /// cold: it runs once per slot in the controller's life, and kept inline its by-value
+    /// `Gaussian` costs every camera frame's upserts.
+    #[cold]
+    #[inline(never)]
+    fn grow(
+        &mut self,
+        id: u16,
+        now_us: u64,
+        pose: Pose<f32>,
+        cov: &Matrix6<f32>,
+    ) -> Result<(), ExpertError> {
+        let gaussian = Gaussian::new(pose, *cov).map_err(ExpertError::Invalid)?;
+        self.slots
+            .push(Expert {
+                id,
+                received_us: now_us,
+                gaussian,
+            })
+            .map_err(|_| ExpertError::Full)?;
+        self.len = self.slots.len();
         Ok(())
     }
 

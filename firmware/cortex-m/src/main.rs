@@ -50,7 +50,10 @@ mod image {
     use cortex_m_semihosting::{debug, hprintln};
     use firmware::Controller;
     use firmware::golden;
+    use firmware::node::Node;
     use firmware::sweep::{self, EXPERT_COUNTS, Scenario, VARIANTS};
+    use shared::kinematics::ArmModel;
+    use shared::wire::secoc::Key;
 
     /// The golden scenario, embedded (the same bytes the host test replays).
     static INPUTS: &[u8] = include_bytes!("../../golden/inputs.bin");
@@ -119,9 +122,11 @@ mod image {
         sp
     }
 
-    /// A controller kept in static memory: 30 KB that must not sit on the stack of `main`
-    /// (the STM32 boards have 64–128 KB for the stack).
-    static mut CONTROLLER: MaybeUninit<Controller> = MaybeUninit::uninit();
+    /// The node (≈ 100 KB with its controller) in static memory, built in place
+    /// ([`Node::place`]): the golden run and the sweep drive its controller, the
+    /// authentication cost its receive path, so the image needs one such static, not two, and
+    /// no construction passes it through the stack.
+    static mut NODE: MaybeUninit<Node> = MaybeUninit::uninit();
 
     /// SysTick counts of `CALIBRATION_NOPS` `nop`s: instructions per count = nops / counts.
     fn calibrate() -> u32 {
@@ -160,17 +165,18 @@ mod image {
         let (empty, ()) = counts(|| ());
         hprintln!("overhead counts={}", empty);
 
-        // SAFETY: the only access to CONTROLLER, once, before anything else uses it.
-        let slot: &'static mut MaybeUninit<Controller> = unsafe { &mut *(&raw mut CONTROLLER) };
-        let Some(ctl) = init_controller(slot) else {
-            hprintln!("controller construction failed");
+        let key = crate::key::provisioned();
+        // SAFETY: the only access to NODE, once, before anything else uses it.
+        let slot: &'static mut MaybeUninit<Node> = unsafe { &mut *(&raw mut NODE) };
+        let Some(node) = init_node(slot, key.as_ref()) else {
+            hprintln!("node construction failed");
             debug::exit(debug::EXIT_FAILURE);
             loop {}
         };
         // Stack high-water marks per phase: each phase starts on a freshly painted stack.
         let (setup_used, size) = stack_high_water();
         repaint_below_sp();
-        let ok = golden_run(ctl);
+        let ok = golden_run(node.controller_mut());
         let (golden_used, _) = stack_high_water();
         hprintln!(
             "stack setup_used={} golden_used={} region={}",
@@ -180,19 +186,33 @@ mod image {
         );
         repaint_below_sp();
         #[cfg(feature = "profile")]
-        profile_run(ctl, &mut p.SYST);
+        profile_run(node.controller_mut(), &mut p.SYST);
         #[cfg(not(feature = "profile"))]
-        sweep_run(ctl, empty);
+        sweep_run(node.controller_mut(), empty);
         let (sweep_used, _) = stack_high_water();
         #[cfg(all(
             not(feature = "profile"),
             any(feature = "mps2-an386", feature = "mps2-an500")
         ))]
-        secoc_run(empty);
+        {
+            repaint_below_sp();
+            secoc_run(node, key.as_ref(), empty);
+        }
+        #[cfg(all(
+            not(feature = "profile"),
+            any(feature = "mps2-an386", feature = "mps2-an500")
+        ))]
+        let (secoc_used, _) = stack_high_water();
+        #[cfg(not(all(
+            not(feature = "profile"),
+            any(feature = "mps2-an386", feature = "mps2-an500")
+        )))]
+        let secoc_used = 0;
         hprintln!(
-            "stack sweep_used={} total_used={} region={}",
+            "stack sweep_used={} secoc_used={} total_used={} region={}",
             sweep_used,
-            setup_used.max(golden_used).max(sweep_used),
+            secoc_used,
+            setup_used.max(golden_used).max(sweep_used).max(secoc_used),
             size
         );
         hprintln!("done {}", if ok { "ok" } else { "FAILED" });
@@ -204,14 +224,13 @@ mod image {
         loop {}
     }
 
-    /// Builds the controller into its static slot. A function of its own so that the
-    /// construction's by-value temporaries (the 30 KB controller, twice) are popped before
-    /// the golden run instead of staying in `main`'s frame under every later call.
+    /// Builds the node into its static slot ([`Node::place`]: no by-value temporary).
     #[inline(never)]
-    fn init_controller(
-        slot: &'static mut MaybeUninit<Controller>,
-    ) -> Option<&'static mut Controller> {
-        Controller::lwr4_default().ok().map(|c| &mut *slot.write(c))
+    fn init_node(
+        slot: &'static mut MaybeUninit<Node>,
+        key: Option<&Key>,
+    ) -> Option<&'static mut Node> {
+        Node::place(slot, ArmModel::lwr4(), ArmModel::lwr4(), 10, 1, key).ok()
     }
 
     /// The golden scenario; prints the hash and the stack depth of the ticks alone.
@@ -252,33 +271,23 @@ mod image {
         ok
     }
 
-    /// The node of the cost measurement (98 KB: static, not on the stack). Measured on the
-    /// QEMU boards only: the STM32 layouts have no room for it beside the controller.
-    #[cfg(all(
-        not(feature = "profile"),
-        any(feature = "mps2-an386", feature = "mps2-an500")
-    ))]
-    static mut NODE: MaybeUninit<firmware::node::Node> = MaybeUninit::uninit();
-
     /// What authentication costs: one line, or why it did not run.
     #[cfg(all(
         not(feature = "profile"),
         any(feature = "mps2-an386", feature = "mps2-an500")
     ))]
     #[inline(never)]
-    fn secoc_run(empty: u32) {
-        let Some(key) = crate::key::provisioned() else {
+    fn secoc_run(node: &mut Node, key: Option<&Key>, empty: u32) {
+        let Some(key) = key else {
             hprintln!("secoc key=none (nothing provisioned in .vf_key): cost not measured");
             return;
         };
-        // SAFETY: the only access to NODE, once.
-        let slot = unsafe { &mut *(&raw mut NODE) };
-        let Some((node, scenario)) = crate::secoc_cost::node_for(slot, &key) else {
+        let Some(scenario) = crate::secoc_cost::prepare(node) else {
             hprintln!("secoc setup failed");
             return;
         };
         let mut timed = |f: &mut dyn FnMut()| counts(f).0.saturating_sub(empty);
-        let c = crate::secoc_cost::run(node, &scenario, &key, &mut timed);
+        let c = crate::secoc_cost::run(node, &scenario, key, &mut timed);
         hprintln!(
             "secoc key=provisioned check={:#06x} n=16 frames={} receive_frame_counts={} receive_noframe_counts={} tick_frame_counts={} decode_verified_counts={} decode_unverified_counts={} accepted={} rejected={}",
             key.check(),

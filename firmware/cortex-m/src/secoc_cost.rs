@@ -4,9 +4,9 @@
 //! every `firmware::sweep::FRAME_EVERY` ticks — signed with the provisioned key, then ticking; and the same
 //! frames through a verifying and a non-verifying decoder alone, whose difference is the MAC.
 
+use firmware::VisionInput;
 use firmware::node::Node;
 use firmware::sweep::{MEASURED, Scenario, WARMUP, input_joints, remote_joints};
-use firmware::{Controller, VisionInput};
 use heapless::Vec;
 use shared::frame::Frame;
 use shared::wire::Arm;
@@ -153,16 +153,11 @@ pub fn run(
     cost
 }
 
-/// Builds the node for [`run`]: a controller configured for the 16-expert scenario, wrapped
-/// and configured (so its tick is the running one, not the safe state).
-pub fn node_for(
-    slot: &'static mut core::mem::MaybeUninit<Node>,
-    key: &Key,
-) -> Option<(&'static mut Node, Scenario)> {
-    let mut c = Controller::lwr4_default().ok()?;
-    let s = Scenario::new(&mut c, 16, 0)?;
-    let cfg = *c.config();
-    let node = slot.write(Node::with_boot(c, 10, 1, Some(key)));
+/// Configures `node` (the image's one node, built with a key) for the 16-expert scenario of
+/// the sweep: its controller as the sweep sets it up, then marked configured.
+pub fn prepare(node: &mut Node) -> Option<Scenario> {
+    let s = Scenario::new(node.controller_mut(), 16, 0)?;
+    let cfg = *node.controller().config();
     node.configure(cfg).ok()?;
-    Some((node, s))
+    Some(s)
 }

@@ -618,6 +618,7 @@ impl<const SLOTS: usize, V: Verify> Reassembler<SLOTS, V> {
     const SLOTS_OK: () = assert!(SLOTS >= 1, "at least one reassembly slot");
 
     /// A reassembler whose `verifier` checks authenticated kinds.
+    #[inline(always)]
     pub const fn with_verifier(timeout_us: u64, verifier: V) -> Self {
         let () = Self::SLOTS_OK;
         Self {

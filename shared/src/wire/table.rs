@@ -298,11 +298,12 @@ pub fn upload<'a>(
 pub struct TableReceiver<const CAP: usize> {
     begin: Option<TableBegin>,
     next_seq: u16,
-    len: usize,
     /// Where the last chunk taken starts in `buf` (`None` before the first chunk of an
     /// upload): a retransmission must repeat exactly that chunk, not any tail of the bytes.
     last_start: Option<usize>,
-    buf: [u8; CAP],
+    /// The bytes taken so far. A `heapless::Vec`, not a zeroed array: an idle receiver is
+    /// then built in place without writing `CAP` bytes (a target's node is a static).
+    buf: heapless::Vec<u8, CAP>,
 }
 
 impl<const CAP: usize> Default for TableReceiver<CAP> {
@@ -313,13 +314,13 @@ impl<const CAP: usize> Default for TableReceiver<CAP> {
 
 impl<const CAP: usize> TableReceiver<CAP> {
     /// An idle receiver.
+    #[inline(always)]
     pub const fn new() -> Self {
         Self {
             begin: None,
             next_seq: 0,
-            len: 0,
             last_start: None,
-            buf: [0; CAP],
+            buf: heapless::Vec::new(),
         }
     }
 
@@ -337,7 +338,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
     pub fn abort(&mut self) {
         self.begin = None;
         self.next_seq = 0;
-        self.len = 0;
+        self.buf.clear();
         self.last_start = None;
     }
 
@@ -361,7 +362,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
         }
         self.begin = Some(*b);
         self.next_seq = 0;
-        self.len = 0;
+        self.buf.clear();
         self.last_start = None;
         Ok(())
     }
@@ -387,29 +388,20 @@ impl<const CAP: usize> TableReceiver<CAP> {
             let again = c.seq.wrapping_add(1) == self.next_seq
                 && self
                     .last_start
-                    .and_then(|start| self.buf.get(start..self.len))
+                    .and_then(|start| self.buf.get(start..))
                     .is_some_and(|last| last == c.bytes.as_slice());
             if again {
                 return Ok(());
             }
             return Err(self.nack(c.version, NackReason::OutOfOrder));
         }
-        let n = c.bytes.len();
-        let end = self.len.saturating_add(n);
+        let start = self.buf.len();
+        let end = start.saturating_add(c.bytes.len());
         let total = usize::try_from(b.total_len).unwrap_or(usize::MAX);
-        // The destination taken as `n` bytes (not `len..end`, whose length the optimiser
-        // cannot tie to `n` through the saturating add): `copy_from_slice` then has no
-        // length-mismatch panic left (vf-nopanic).
-        match self
-            .buf
-            .get_mut(self.len..)
-            .and_then(|rest| rest.get_mut(..n))
-        {
-            Some(d) if end <= total => d.copy_from_slice(&c.bytes),
-            _ => return Err(self.nack(c.version, NackReason::TooLong)),
+        if end > total || self.buf.extend_from_slice(&c.bytes).is_err() {
+            return Err(self.nack(c.version, NackReason::TooLong));
         }
-        self.last_start = Some(self.len);
-        self.len = end;
+        self.last_start = Some(start);
         self.next_seq = self.next_seq.wrapping_add(1);
         Ok(())
     }
@@ -429,11 +421,10 @@ impl<const CAP: usize> TableReceiver<CAP> {
                 reason: NackReason::UnknownVersion,
             });
         };
-        if usize::try_from(b.total_len).ok() != Some(self.len) {
+        if usize::try_from(b.total_len).ok() != Some(self.buf.len()) {
             return Err(self.nack(c.version, NackReason::LengthMismatch));
         }
-        let len = self.len;
-        if crc32c(self.buf.get(..len).unwrap_or(&[])) != b.crc32 {
+        if crc32c(&self.buf) != b.crc32 {
             return Err(self.nack(c.version, NackReason::CrcMismatch));
         }
         self.begin = None;
@@ -441,7 +432,7 @@ impl<const CAP: usize> TableReceiver<CAP> {
             kind: b.kind,
             version: b.version,
         };
-        Ok((ack, self.buf.get(..len).unwrap_or(&[])))
+        Ok((ack, self.buf.as_slice()))
     }
 
     /// [`TableReceiver::commit`] of a [`TableKind::Config`] upload, decoded and validated
