@@ -755,15 +755,16 @@ impl Node {
         let result = match ack.kind {
             TableKind::Trajectory => {
                 self.samples.clear();
+                let rows = |s: &table::TrajectorySample| (s.t, s.mean, unpack6(&s.cov_upper));
+                // Validated first, then rebuilt where it lives: a rejected table leaves the
+                // one in use untouched, and no second table passes through the stack.
                 match table::decode_table(bytes, &mut self.samples) {
-                    Ok(()) => TrajectoryTable::from_samples(
-                        version,
-                        self.samples
-                            .iter()
-                            .map(|s| (s.t, s.mean, unpack6(&s.cov_upper))),
-                    )
-                    .map(|t| self.controller.set_table(t))
-                    .map_err(|_| NackReason::DecodeFailed),
+                    Ok(()) => TrajectoryTable::check(self.samples.iter().map(rows))
+                        .and_then(|()| {
+                            self.controller
+                                .load_table(version, self.samples.iter().map(rows))
+                        })
+                        .map_err(|_| NackReason::DecodeFailed),
                     Err(_) => Err(NackReason::DecodeFailed),
                 }
             }

@@ -108,21 +108,56 @@ impl TrajectoryTable {
         r
     }
 
+    /// Whether `samples` would make a valid table ([`TrajectoryTable::from_samples`] would
+    /// succeed), without building it: a node validates an upload before it rebuilds its table
+    /// in place ([`crate::Controller::load_table`]), so a rejected upload leaves the table in
+    /// use untouched and no second 20 KB table is needed, in memory or on the stack.
+    ///
+    /// # Errors
+    /// As [`TrajectoryTable::from_samples`].
+    pub fn check<I>(samples: I) -> Result<(), TableError>
+    where
+        I: IntoIterator<Item = (f32, [f32; 7], Matrix6<f32>)>,
+    {
+        let mut n = 0usize;
+        Self::scan(samples, |_| {
+            n += 1;
+            if n > MAX_TABLE {
+                Err(TableError::TooLarge)
+            } else {
+                Ok(())
+            }
+        })
+    }
+
     fn fill<I>(out: &mut Vec<TableSample, MAX_TABLE>, samples: I) -> Result<(), TableError>
     where
         I: IntoIterator<Item = (f32, [f32; 7], Matrix6<f32>)>,
     {
+        Self::scan(samples, |s| out.push(s).map_err(|_| TableError::TooLarge))
+    }
+
+    /// Validates `samples` in order and hands each built sample to `keep`: the one
+    /// definition of a valid table, for [`TrajectoryTable::check`] and the fill.
+    fn scan<I>(
+        samples: I,
+        mut keep: impl FnMut(TableSample) -> Result<(), TableError>,
+    ) -> Result<(), TableError>
+    where
+        I: IntoIterator<Item = (f32, [f32; 7], Matrix6<f32>)>,
+    {
+        let mut last_t: Option<f32> = None;
         for (index, (t, mean, cov)) in samples.into_iter().enumerate() {
             let bad = |error| TableError::BadSample { index, error };
             let pose = Pose::from_array(mean).map_err(bad)?;
             let gaussian = Gaussian::new(pose, cov).map_err(bad)?;
-            if !t.is_finite() || out.last().is_some_and(|p| p.t >= t) {
+            if !t.is_finite() || last_t.is_some_and(|p| p >= t) {
                 return Err(TableError::TimesNotIncreasing);
             }
-            out.push(TableSample { t, gaussian })
-                .map_err(|_| TableError::TooLarge)?;
+            last_t = Some(t);
+            keep(TableSample { t, gaussian })?;
         }
-        if out.is_empty() {
+        if last_t.is_none() {
             return Err(TableError::Empty);
         }
         Ok(())

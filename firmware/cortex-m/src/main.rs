@@ -271,6 +271,14 @@ mod image {
         ok
     }
 
+    /// The authentication measurement's frames and reference decoders (static, see
+    /// `secoc_cost::Bench`).
+    #[cfg(all(
+        not(feature = "profile"),
+        any(feature = "mps2-an386", feature = "mps2-an500")
+    ))]
+    static mut BENCH: MaybeUninit<crate::secoc_cost::Bench> = MaybeUninit::uninit();
+
     /// What authentication costs: one line, or why it did not run.
     #[cfg(all(
         not(feature = "profile"),
@@ -282,12 +290,18 @@ mod image {
             hprintln!("secoc key=none (nothing provisioned in .vf_key): cost not measured");
             return;
         };
+        // SAFETY: the only access to BENCH, once.
+        let bench = crate::secoc_cost::Bench::place(
+            unsafe { &mut *(&raw mut BENCH) },
+            key,
+            node.freshness().boot,
+        );
         let Some(scenario) = crate::secoc_cost::prepare(node) else {
             hprintln!("secoc setup failed");
             return;
         };
         let mut timed = |f: &mut dyn FnMut()| counts(f).0.saturating_sub(empty);
-        let c = crate::secoc_cost::run(node, &scenario, key, &mut timed);
+        let c = crate::secoc_cost::run(node, bench, &scenario, key, &mut timed);
         hprintln!(
             "secoc key=provisioned check={:#06x} n=16 frames={} receive_frame_counts={} receive_noframe_counts={} tick_frame_counts={} decode_verified_counts={} decode_unverified_counts={} accepted={} rejected={}",
             key.check(),

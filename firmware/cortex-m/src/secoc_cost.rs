@@ -40,10 +40,10 @@ pub struct Cost {
     pub rejected: u32,
 }
 
-/// The tick's messages: a camera frame every `firmware::sweep::FRAME_EVERY` ticks (the scenario's updates),
-/// SYNC and both joint states.
-fn messages(s: &Scenario, k: u32) -> Vec<Message, MAX_FRAMES> {
-    let mut v = Vec::new();
+/// The tick's messages, one at a time into `emit` (no list of them on the stack): a camera
+/// frame every `firmware::sweep::FRAME_EVERY` ticks (the scenario's updates), SYNC and both
+/// joint states.
+fn messages(s: &Scenario, k: u32, emit: &mut dyn FnMut(&Message)) {
     let now = Scenario::now_us(k);
     let mut seq = 0u8;
     for u in s.vision(k) {
@@ -65,15 +65,15 @@ fn messages(s: &Scenario, k: u32) -> Vec<Message, MAX_FRAMES> {
             }
             VisionInput::Remove { .. } => continue,
         };
-        let _ = v.push(m);
+        emit(&m);
     }
     if Scenario::has_frame(k) {
-        let _ = v.push(Message::VisionFrameEnd(VisionFrameEnd {
+        emit(&Message::VisionFrameEnd(VisionFrameEnd {
             count: seq,
             stamp_us: now,
         }));
     }
-    let _ = v.push(Message::Sync(Sync {
+    emit(&Message::Sync(Sync {
         tick: k,
         time_us: now,
     }));
@@ -81,7 +81,7 @@ fn messages(s: &Scenario, k: u32) -> Vec<Message, MAX_FRAMES> {
         (Arm::Remote, remote_joints(0, k)),
         (Arm::Input, input_joints(0, k)),
     ] {
-        let _ = v.push(Message::JointState(JointState {
+        emit(&Message::JointState(JointState {
             arm,
             tick: k,
             q: st.q,
@@ -89,36 +89,63 @@ fn messages(s: &Scenario, k: u32) -> Vec<Message, MAX_FRAMES> {
             flags: joint_flags::VALID | joint_flags::ENABLED,
         }));
     }
-    v
+}
+
+/// What the measurement needs besides the node: the frames of one tick and the two
+/// reference decoders (≈ 7 KB, static: on the stack they would add to the node's own depth).
+pub struct Bench {
+    frames: Vec<Frame, MAX_FRAMES>,
+    verified: Reassembler<4, Verifier>,
+    unverified: Reassembler<4, Unverified>,
+}
+
+impl Bench {
+    /// Builds the bench in `slot` for receivers with `key` and boot `boot`.
+    #[inline(never)]
+    pub fn place<'a>(
+        slot: &'a mut core::mem::MaybeUninit<Bench>,
+        key: &Key,
+        boot: u32,
+    ) -> &'a mut Bench {
+        slot.write(Bench {
+            frames: Vec::new(),
+            verified: Reassembler::with_verifier(
+                DEFAULT_TIMEOUT_US,
+                Verifier::new(Some(key), boot),
+            ),
+            unverified: Reassembler::default(),
+        })
+    }
 }
 
 /// Runs the measurement on `node` (built around a controller configured by
 /// `Scenario::new(…, 16, 0)`), timing with `counts`.
 pub fn run(
     node: &mut Node,
+    bench: &mut Bench,
     scenario: &Scenario,
     key: &Key,
     counts: &mut dyn FnMut(&mut dyn FnMut()) -> u32,
 ) -> Cost {
     let mut enc = Encoder::with_signer(Signer::new(key));
     enc.signer_mut().observe(node.freshness());
-    let mut verified = Reassembler::<4, Verifier>::with_verifier(
-        DEFAULT_TIMEOUT_US,
-        Verifier::new(Some(key), node.freshness().boot),
-    );
-    let mut unverified = Reassembler::<4, Unverified>::default();
+    let Bench {
+        frames,
+        verified,
+        unverified,
+    } = bench;
     let mut cost = Cost::default();
     for k in 1..=WARMUP + MEASURED {
-        let mut frames: Vec<Frame, MAX_FRAMES> = Vec::new();
-        for m in messages(scenario, k) {
-            let _ = enc.encode(&m, &mut |f: Frame| {
+        frames.clear();
+        messages(scenario, k, &mut |m| {
+            let _ = enc.encode(m, &mut |f: Frame| {
                 let _ = frames.push(f);
             });
-        }
+        });
         let now = Scenario::now_us(k);
         let mut sink = |_: &Frame| {};
         let rx = counts(&mut || {
-            for f in &frames {
+            for f in frames.iter() {
                 let _ = node.receive(f, now, &mut sink);
             }
         });
@@ -126,12 +153,12 @@ pub fn run(
             let _ = node.tick(now, &mut sink);
         });
         let dv = counts(&mut || {
-            for f in &frames {
+            for f in frames.iter() {
                 let _ = verified.push(f, now);
             }
         });
         let du = counts(&mut || {
-            for f in &frames {
+            for f in frames.iter() {
                 let _ = unverified.push(f, now);
             }
         });
