@@ -13,7 +13,8 @@
 //! The node is touched by the tick task only, so it needs no lock; the queues between the
 //! contexts are embassy-sync channels (critical-section mutex).
 
-use core::sync::atomic::{AtomicU32, Ordering};
+use core::mem::MaybeUninit;
+use core::sync::atomic::{AtomicBool, AtomicU32, Ordering};
 
 use cortex_m::peripheral::DWT;
 use cortex_m_rt::entry;
@@ -36,9 +37,7 @@ use embassy_sync::blocking_mutex::raw::CriticalSectionRawMutex;
 use embassy_sync::channel::Channel;
 use embassy_time::{Instant, Timer};
 use embedded_can::{ExtendedId, Id, StandardId};
-use static_cell::StaticCell;
 
-use firmware::Controller;
 use firmware::node::Node;
 use firmware_nucleo_h743::bittiming::{self, BitTiming, FdTiming};
 use firmware_nucleo_h743::frame::{Parts, TxClass, tx_class};
@@ -48,6 +47,7 @@ use firmware_nucleo_h743::{
     PERIOD_US, STATUS_DIVIDER, WATCHDOG_LATE_LIMIT, WATCHDOG_TIMEOUT_US, boot, clocks, cost, health,
 };
 use shared::frame::Frame;
+use shared::kinematics::ArmModel;
 use shared::wire::secoc::{KEY_LEN, Key};
 
 bind_interrupts!(struct Irqs {
@@ -80,8 +80,12 @@ static TX_TORQUE: Channel<CriticalSectionRawMutex, Frame, 4> = Channel::new();
 /// Every other frame the node sends.
 static TX_BULK: Channel<CriticalSectionRawMutex, Frame, 32> = Channel::new();
 
-/// The node: about 98 KB, so a static in RAM (AXI SRAM), never a stack value of a task.
-static NODE: StaticCell<Node> = StaticCell::new();
+/// The node's slot: about 98 KB, a static in AXI SRAM (`memory.x`, section `.axisram`, not
+/// zeroed at reset: `Node::place` writes every field), never a stack value.
+#[unsafe(link_section = ".axisram.node")]
+static mut NODE: MaybeUninit<Node> = MaybeUninit::uninit();
+/// Set when the slot has been handed out (once).
+static NODE_TAKEN: AtomicBool = AtomicBool::new(false);
 
 /// Frames lost because the receive queue was full.
 static RX_DROPPED: AtomicU32 = AtomicU32::new(0);
@@ -386,19 +390,26 @@ fn boot_value(rng: &mut Rng<'static, peripherals::RNG>) -> Option<u32> {
     boot::boot_value(words)
 }
 
-/// The node, built in its static slot.
-///
-/// Until `firmware::node::Node::place` lands on main, `Node::with_boot` builds it by value
-/// and the slot takes it: the temporaries (controller and node, about 200 KB of stack in the
-/// release build) live in this function's frame, which is gone before the tasks start
-/// (hence `inline(never)`); the stack in AXI SRAM has room for it.
-#[inline(never)]
+/// The node, built in its static slot by `Node::place` (in place: no ~98 KB temporary on the
+/// stack), with the two LWR4 arm models and the compiled default configuration.
 fn build_node(boot: u32, key: Option<&Key>) -> &'static mut Node {
-    let Ok(controller) = Controller::lwr4_default() else {
-        halt("the default controller configuration was refused")
-    };
-    NODE.uninit()
-        .write(Node::with_boot(controller, STATUS_DIVIDER, boot, key))
+    if NODE_TAKEN.swap(true, Ordering::AcqRel) {
+        halt("the node slot was taken twice");
+    }
+    // SAFETY: the only reference to NODE ever made (NODE_TAKEN guards it), for the rest of
+    // the program.
+    let slot = unsafe { &mut *(&raw mut NODE) };
+    match Node::place(
+        slot,
+        ArmModel::lwr4(),
+        ArmModel::lwr4(),
+        STATUS_DIVIDER,
+        boot,
+        key,
+    ) {
+        Ok(node) => node,
+        Err(_) => halt("the default controller configuration was refused"),
+    }
 }
 
 /// Stops here for good (the IWDG is not running yet, so the MCU stays put with the FDCAN
