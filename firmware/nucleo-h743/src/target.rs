@@ -398,7 +398,9 @@ fn build_node(boot: u32, key: Option<&Key>) -> &'static mut Node {
     }
     // SAFETY: the only reference to NODE ever made (NODE_TAKEN guards it), for the rest of
     // the program.
-    let slot = unsafe { &mut *(&raw mut NODE) };
+    let Some(slot) = (unsafe { (&raw mut NODE).as_mut() }) else {
+        halt("no node slot")
+    };
     match Node::place(
         slot,
         ArmModel::lwr4(),
