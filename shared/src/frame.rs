@@ -152,12 +152,15 @@ impl Frame {
     /// The payload.
     #[inline]
     pub fn data(&self) -> &[u8] {
-        &self.data[..self.len as usize]
+        // `len` ≤ 64 by construction; the `min` tells the optimiser, so a frame that reached
+        // the caller through memory (a queue between an interrupt and the loop) leaves no
+        // bounds-check panic path (scripts/board-build.sh's no-panic list).
+        &self.data[..usize::from(self.len).min(MAX_FD_LEN)]
     }
     /// Mutable payload (for fault injection: flip bits in place, length unchanged).
     #[inline]
     pub fn data_mut(&mut self) -> &mut [u8] {
-        &mut self.data[..self.len as usize]
+        &mut self.data[..usize::from(self.len).min(MAX_FD_LEN)]
     }
 }
 
