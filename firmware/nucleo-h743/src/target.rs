@@ -510,6 +510,11 @@ fn main() -> ! {
     let (tx, rx, _props) = can.split();
 
     let wdg = IndependentWatchdog::new(p.IWDG1, WATCHDOG_TIMEOUT_US);
+    // Debug builds: the IWDG stops while the core is halted under the probe (DBGMCU
+    // APB4FZ1.IWDG1), so a breakpoint does not reset the board. Release builds leave it
+    // running: a halted core is a stalled loop.
+    #[cfg(debug_assertions)]
+    pac::DBGMCU.apb4fzr1().modify(|w| w.set_iwdg1(true));
 
     // Priorities: FDCAN IT0 above the I/O executor above the time driver above the tick.
     interrupt::FDCAN1_IT0.set_priority(Priority::P1);
