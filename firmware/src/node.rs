@@ -41,7 +41,8 @@
 //!
 //! Each tick sends the two torque commands; every `status_divider` ticks a `Status` and a
 //! `Telemetry` frame, and a `GuideTelemetry` frame (per-guide weight and phase) while any
-//! guide slot is occupied.
+//! guide slot is occupied; every [`messages::LOOP_TIMING_EVERY`] ticks a `LoopTiming` frame
+//! (worst tick and histogram of the costs the target measured, [`Node::record_tick_cost`]).
 
 use heapless::Vec;
 use shared::frame::Frame;
@@ -166,6 +167,29 @@ pub struct Node {
     heartbeat_lost: u8,
     upload_activity: u64,
     installed: [Option<Installed>; 2 + MAX_GUIDES],
+    timing: Option<TickTiming>,
+}
+
+/// What [`Node::record_tick_cost`] accumulates for [`messages::LoopTiming`].
+#[derive(Debug, Clone, Copy)]
+struct TickTiming {
+    unit: messages::CostUnit,
+    budget: u32,
+    last: u32,
+    max: u32,
+    max_tick: u32,
+    window_max: u32,
+    hist: [u8; messages::LOOP_TIMING_BUCKETS],
+}
+
+impl TickTiming {
+    /// The bucket of `cost`: its share of the budget in eighths, the last bucket open.
+    fn bucket(&self, cost: u32) -> usize {
+        let eighths = u64::from(cost) * 8 / u64::from(self.budget.max(1));
+        usize::try_from(eighths)
+            .unwrap_or(usize::MAX)
+            .min(messages::LOOP_TIMING_BUCKETS - 1)
+    }
 }
 
 impl Node {
@@ -260,6 +284,7 @@ impl Node {
             heartbeat_lost: 0,
             upload_activity: 0,
             installed: [None; 2 + MAX_GUIDES],
+            timing: None,
         }
     }
 
@@ -445,6 +470,58 @@ impl Node {
         st.flags |= status_flags::SAFE_STATE;
         st.safe_reasons |= safe_reasons::SHUTDOWN;
         self.send(&Message::Status(st), out);
+    }
+
+    /// The cost of the tick that just ran, measured by the target (DWT cycles on a board,
+    /// instructions under QEMU, ns on Linux; `budget` is one control period in that unit).
+    /// The node keeps the worst tick and a histogram over the budget and reports them every
+    /// [`messages::LOOP_TIMING_EVERY`] ticks in a [`messages::LoopTiming`]; a target that
+    /// never calls this sends none. Call it after [`Node::tick`].
+    pub fn record_tick_cost(&mut self, cost: u32, budget: u32, unit: messages::CostUnit) {
+        let tick = self.tick;
+        let t = self.timing.get_or_insert(TickTiming {
+            unit,
+            budget,
+            last: 0,
+            max: 0,
+            max_tick: 0,
+            window_max: 0,
+            hist: [0; messages::LOOP_TIMING_BUCKETS],
+        });
+        t.unit = unit;
+        t.budget = budget;
+        t.last = cost;
+        if cost >= t.max {
+            t.max = cost;
+            t.max_tick = tick;
+        }
+        t.window_max = t.window_max.max(cost);
+        let b = t.bucket(cost);
+        if let Some(h) = t.hist.get_mut(b) {
+            *h = h.saturating_add(1);
+        }
+    }
+
+    /// The [`messages::LoopTiming`] due at this tick, if any (and starts the next window).
+    fn loop_timing(&mut self) -> Option<messages::LoopTiming> {
+        if !self.tick.is_multiple_of(messages::LOOP_TIMING_EVERY) {
+            return None;
+        }
+        let tick = self.tick;
+        let t = self.timing.as_mut()?;
+        let m = messages::LoopTiming {
+            tick,
+            unit: t.unit,
+            budget: t.budget,
+            last: t.last,
+            max: t.max,
+            max_tick: t.max_tick,
+            window_max: t.window_max,
+            hist: t.hist,
+        };
+        t.window_max = 0;
+        t.hist = [0; messages::LOOP_TIMING_BUCKETS];
+        Some(m)
     }
 
     /// Records a missed deadline (reported in status and telemetry).
@@ -887,6 +964,9 @@ impl Node {
             if let Some(g) = self.guide_telemetry(&outputs) {
                 self.send(&Message::GuideTelemetry(g), out);
             }
+        }
+        if let Some(t) = self.loop_timing() {
+            self.send(&Message::LoopTiming(t), out);
         }
         self.last = outputs;
         &self.last

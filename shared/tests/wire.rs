@@ -301,6 +301,16 @@ fn samples() -> Vec<Message> {
             version: 9,
             reason: NackReason::CrcMismatch,
         }),
+        Message::LoopTiming(LoopTiming {
+            tick: 1_000_000,
+            unit: CostUnit::Instructions,
+            budget: 25_000_000,
+            last: 60_040,
+            max: u32::MAX,
+            max_tick: 999_937,
+            window_max: 61_200,
+            hist: [90, 5, 3, 1, 0, 0, 0, 1],
+        }),
         // For the controller's freshness in these tests (boot BOOT, epoch 0).
         Message::FreshnessSync(FreshnessSync {
             boot: BOOT,
@@ -495,6 +505,7 @@ fn sizes_and_frames_per_message() {
         (ids::TABLE_COMMIT, vec![6], false),      // 1 + 5, classic
         (ids::TABLE_ACK, vec![2], false),
         (ids::TABLE_NACK, vec![2], false),
+        (ids::LOOP_TIMING, vec![32], true),
         (ids::FRESHNESS_SYNC, vec![7], false), // 2 + 5, classic
         (ids::joint_state(Arm::Remote), vec![64], true),
         (ids::torque(Arm::Remote), vec![20], true),
@@ -529,6 +540,7 @@ fn sizes_and_frames_per_message() {
             (MessageKind::VisionClear, 16),    // 10 + 5
             (MessageKind::Telemetry, 64),      // 53
             (MessageKind::GuideTelemetry, 64), // 54
+            (MessageKind::LoopTiming, 48),     // 39
             (MessageKind::TableBegin, 20),     // 15 + 5
             (MessageKind::TableChunk, 64),     // 59 + 5: TABLE_CHUNK_LEN 52 fills the frame
             (MessageKind::TableCommit, 8),     // 3 + 5, classic
@@ -811,6 +823,7 @@ fn to_postcard(m: &Message) -> Vec<u8> {
         Message::FreshnessSync(x) => pc(x),
         Message::Telemetry(x) => pc(x),
         Message::GuideTelemetry(x) => pc(x),
+        Message::LoopTiming(x) => pc(x),
         Message::TableAck(x) => pc(x),
         Message::TableNack(x) => pc(x),
         Message::VisionExpert(x) => pc(x),
@@ -1111,6 +1124,7 @@ fn unauthenticated_single_frames_are_not_end_to_end_protected() {
             MessageKind::GuideTelemetry,
             MessageKind::TableAck,
             MessageKind::TableNack,
+            MessageKind::LoopTiming,
         ]
     );
     for m in &plain {

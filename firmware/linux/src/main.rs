@@ -45,6 +45,7 @@ use firmware::{Config, Controller};
 use shared::bus::{BusHealth, CanBus};
 use shared::frame::Frame;
 use shared::kinematics::ArmModel;
+use shared::wire::messages::CostUnit;
 use shared_host::BoxedBus;
 use shared_host::any::BusSpec;
 use shared_host::candump::LoggingBus;
@@ -209,6 +210,8 @@ struct Loop {
     last_tick_ns: u64,
     /// Wall time of the last announcement while idle, ns.
     last_announce_ns: u64,
+    /// One control period, ns: the budget the node's `LoopTiming` reports measure against.
+    budget_ns: u32,
 }
 
 impl Loop {
@@ -311,6 +314,9 @@ impl Loop {
         drop(send);
         self.book(sent);
         self.compute.record((t1 - t0) as f64 * 1e-3);
+        let cost = u32::try_from(t1 - t0).unwrap_or(u32::MAX);
+        self.node
+            .record_tick_cost(cost, self.budget_ns, CostUnit::Nanoseconds);
         self.ticks += 1;
         if let Some(t) = self.trace.as_mut()
             && self.ticks.is_multiple_of(self.trace_every)
@@ -432,6 +438,7 @@ fn run() -> anyhow::Result<()> {
         now_us: 0,
         last_tick_ns: 0,
         last_announce_ns: 0,
+        budget_ns: (1e9 / a.rate).clamp(1.0, f64::from(u32::MAX)) as u32,
     };
     let started = rt::now_ns();
     let ended = match a.mode {

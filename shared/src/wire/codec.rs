@@ -46,8 +46,8 @@ use super::error::{WireCounters, WireError};
 use super::ids::{MessageKind, message_table};
 use super::layout;
 use super::messages::{
-    FreshnessSync, GuideTelemetry, Message, TableAck, TableBegin, TableChunk, TableCommit,
-    TableNack, Telemetry, VisionClear, VisionExpert, VisionFrameEnd, VisionRemove,
+    FreshnessSync, GuideTelemetry, LoopTiming, Message, TableAck, TableBegin, TableChunk,
+    TableCommit, TableNack, Telemetry, VisionClear, VisionExpert, VisionFrameEnd, VisionRemove,
 };
 use super::secoc::{self, NoSign, Sign, TRAILER_LEN, Unverified, Verify};
 use crate::frame::{Frame, MAX_CLASSIC_LEN, MAX_FD_LEN, fd_padded_len};

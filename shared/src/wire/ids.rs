@@ -13,7 +13,7 @@
 //! | `0x020–0x02F` | torque commands, `0x020 + arm` | `0x020`, `0x021` | controller | 1 kHz each |
 //! | `0x030–0x03F` | joint states, `0x030 + arm` | `0x030`, `0x031` | arm drives | 1 kHz each |
 //! | `0x100–0x1FF` | vision experts | `0x100`–`0x103` | perception PC | 30 Hz frames |
-//! | `0x200–0x2FF` | status / heartbeat (`0x200 + node`), telemetry, guide telemetry | `0x200`–`0x204`, `0x220`, `0x221` | every node / controller | 100 Hz / 10 Hz |
+//! | `0x200–0x2FF` | status / heartbeat (`0x200 + node`), telemetry, guide telemetry | `0x200`–`0x204`, `0x220`–`0x222` | every node / controller | 100 Hz / 10 Hz |
 //! | `0x300–0x3FF` | reserved (was the configuration message; configuration is now a table upload) | — | — | — |
 //! | `0x400–0x4FF` | table upload (trajectory, guides, configuration), freshness resynchronisation | `0x400`–`0x402`, `0x404`, `0x410`, `0x411` | host / controller | on upload, on (re)start |
 //! | `0x500–0x7FF` | unassigned | — | — | — |
@@ -136,6 +136,8 @@ pub const STATUS_BASE: u16 = 0x200;
 pub const TELEMETRY: u16 = 0x220;
 /// Guide telemetry (seed 001 library: per-guide weight and phase).
 pub const GUIDE_TELEMETRY: u16 = 0x221;
+/// The controller loop's tick cost (worst tick, histogram over the budget).
+pub const LOOP_TIMING: u16 = 0x222;
 /// Start of the reserved range `0x300–0x3FF` (formerly the configuration message; the
 /// configuration is now a table upload). No identifier in it is assigned: receivers answer
 /// [`crate::wire::WireError::UnknownId`].
@@ -198,6 +200,7 @@ macro_rules! message_table {
             TableAck = TABLE_ACK => NodeRole::Controller, postcard;
             TableNack = TABLE_NACK => NodeRole::Controller, postcard;
             FreshnessSync = FRESHNESS_SYNC => NodeRole::Host, postcard;
+            LoopTiming = LOOP_TIMING => NodeRole::Controller, postcard;
         }
     };
 }
@@ -325,7 +328,8 @@ const _: () = {
     assert!(VISION_CLEAR < status(NodeRole::Controller));
     assert!(status(NodeRole::Host) < TELEMETRY);
     assert!(TELEMETRY < GUIDE_TELEMETRY);
-    assert!(GUIDE_TELEMETRY < *RESERVED_CONFIG_RANGE.start());
+    assert!(GUIDE_TELEMETRY < LOOP_TIMING);
+    assert!(LOOP_TIMING < *RESERVED_CONFIG_RANGE.start());
     assert!(*RESERVED_CONFIG_RANGE.end() < TABLE_BEGIN);
     assert!(TABLE_NACK <= 0x7FF);
 };

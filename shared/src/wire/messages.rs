@@ -423,6 +423,49 @@ pub struct VisionRemove {
     pub stamp_us: u64,
 }
 
+/// Buckets of [`LoopTiming::hist`]: tick cost over the budget in eighths, the last bucket
+/// `≥ 7/8` (an overrun lands there too; [`Telemetry::overruns`] counts those).
+pub const LOOP_TIMING_BUCKETS: usize = 8;
+
+/// What the target measures its tick cost in ([`LoopTiming::unit`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+#[repr(u8)]
+pub enum CostUnit {
+    /// Core clock cycles (the Cortex-M DWT cycle counter).
+    Cycles = 0,
+    /// Instructions (QEMU `-icount`: SysTick counts × instructions per count).
+    Instructions = 1,
+    /// Nanoseconds of wall time (a Linux process).
+    Nanoseconds = 2,
+}
+
+/// The controller loop's timing, controller → host, every [`LOOP_TIMING_EVERY`] ticks while
+/// its target measures each tick (`firmware::node::Node::record_tick_cost`): the cost of
+/// the worst tick, where it was, and how the window's ticks spread over the budget. Postcard,
+/// one frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, MaxSize)]
+pub struct LoopTiming {
+    /// Controller tick of this report.
+    pub tick: u32,
+    /// Unit of every cost below.
+    pub unit: CostUnit,
+    /// The budget of one control period (cycles or instructions at the target's clock, or ns).
+    pub budget: u32,
+    /// Cost of the last tick.
+    pub last: u32,
+    /// Worst tick since boot.
+    pub max: u32,
+    /// The tick that cost [`LoopTiming::max`].
+    pub max_tick: u32,
+    /// Worst tick of this window (since the previous report).
+    pub window_max: u32,
+    /// Ticks of this window by cost over budget, in eighths ([`LOOP_TIMING_BUCKETS`]).
+    pub hist: [u8; LOOP_TIMING_BUCKETS],
+}
+
+/// Ticks between two [`LoopTiming`] reports (10 Hz at 1 kHz): a window's counts fit a `u8`.
+pub const LOOP_TIMING_EVERY: u32 = 100;
+
 /// Freshness resynchronisation request ([`crate::wire::secoc`]): a sender that restarted (or
 /// lost more frames than the 8-bit freshness window) asks the controller to start a new
 /// epoch. Authenticated with counter value 0 in the epoch it names, so it is valid once.
@@ -591,7 +634,8 @@ impl Message {
             | Message::TableCommit(_)
             | Message::TableAck(_)
             | Message::TableNack(_)
-            | Message::FreshnessSync(_) => true,
+            | Message::FreshnessSync(_)
+            | Message::LoopTiming(_) => true,
         }
     }
 
@@ -621,6 +665,8 @@ const _: () = assert!(TableCommit::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TableAck::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(TableNack::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(FreshnessSync::POSTCARD_MAX_SIZE <= FD);
+const _: () = assert!(LoopTiming::POSTCARD_MAX_SIZE <= FD);
+const _: () = assert!(LOOP_TIMING_EVERY <= u8::MAX as u32);
 // The fixed-layout messages would also fit as postcard (host logs may store them so).
 const _: () = assert!(Sync::POSTCARD_MAX_SIZE <= FD);
 const _: () = assert!(JointState::POSTCARD_MAX_SIZE <= FD);
