@@ -29,11 +29,12 @@ use shared::kinematics::ArmModel;
 
 use crate::config::{Config, ConfigError};
 use crate::envelope::Envelope;
-use crate::guides::{BadGuideIndex, GuideLibrary, GuideTable, MAX_GUIDES};
+use crate::guides::{BadGuideIndex, GuideLibrary, GuideLoadError, GuideTable, MAX_GUIDES};
 use crate::safety;
 use crate::teleop::{self, ArmState};
 use crate::trajectory::{self, TrajectoryTable};
 use crate::vision::{self, ExpertError, ExpertSet, MAX_COMPONENTS};
+use shared::wire::table::GuideSample;
 
 /// One arm's joint measurement. serde: the golden scenario records it (postcard).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -531,6 +532,31 @@ impl Controller {
     /// [`BadGuideIndex`] for `index ≥ MAX_GUIDES` (nothing changes).
     pub fn set_guide(&mut self, index: usize, table: GuideTable) -> Result<(), BadGuideIndex> {
         self.guides.set(index, table)
+    }
+
+    /// Builds and installs a guide in slot `index` in place ([`GuideLibrary::load`]): the
+    /// same result as `set_guide(index, GuideTable::from_samples(version, ..)?)` without
+    /// moving a 4 KB table through the stack. On a rejected table the slot is left empty.
+    ///
+    /// # Errors
+    /// [`GuideLoadError`]: a bad slot index (nothing changes) or a rejected table.
+    pub fn load_guide<I>(
+        &mut self,
+        index: usize,
+        version: u16,
+        samples: I,
+    ) -> Result<(), GuideLoadError>
+    where
+        I: IntoIterator<Item = GuideSample>,
+    {
+        self.guides.load(index, version, samples)
+    }
+
+    /// Empties the library of guides at once, without a fade ([`GuideLibrary::clear`]):
+    /// with [`Controller::reset`] and [`Controller::clear_table`], the state of a new
+    /// controller (a replay starting a new scenario on the same controller).
+    pub fn clear_guides(&mut self) {
+        self.guides.clear();
     }
 
     /// Removes the guide in slot `index`: its force fades out over `guide_fade`. Returns

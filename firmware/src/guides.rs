@@ -153,6 +153,26 @@ impl core::fmt::Display for BadGuideIndex {
 
 impl core::error::Error for BadGuideIndex {}
 
+/// Why [`GuideLibrary::load`] installed nothing.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuideLoadError {
+    /// The slot does not exist.
+    Index(BadGuideIndex),
+    /// The table was rejected.
+    Table(GuideError),
+}
+
+impl core::fmt::Display for GuideLoadError {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        match self {
+            GuideLoadError::Index(e) => write!(f, "guide not loaded: {e}"),
+            GuideLoadError::Table(e) => write!(f, "guide not loaded: {e}"),
+        }
+    }
+}
+
+impl core::error::Error for GuideLoadError {}
+
 #[derive(Debug, Clone, Copy)]
 struct Knot {
     s: f32,
@@ -222,8 +242,46 @@ impl GuideTable {
         if samples.len() < 2 {
             return Err(GuideError::TooFewSamples);
         }
-        let mut knots: Vec<Knot, GUIDE_CAPACITY> = Vec::new();
-        for (index, g) in samples.iter().enumerate() {
+        let mut t = Self::empty();
+        t.refill(version, samples.iter().copied())?;
+        Ok(t)
+    }
+
+    /// A table with no samples: only a placeholder for [`GuideTable::refill`] (the library
+    /// never holds one; [`GuideLibrary::load`] frees the slot when a refill fails).
+    fn empty() -> Self {
+        Self {
+            knots: Vec::new(),
+            version: 0,
+        }
+    }
+
+    /// [`GuideTable::from_samples`] in place, from samples produced one at a time (no 4 KB
+    /// table passed by value: a target decodes an upload straight into the slot it fills).
+    /// On error the table is left empty. The checks and their order are those of
+    /// `from_samples`, except that too few samples are only noticed at the end (a slice
+    /// knows its length before the first sample).
+    ///
+    /// # Errors
+    /// As [`GuideTable::from_samples`].
+    pub fn refill<I>(&mut self, version: u16, samples: I) -> Result<(), GuideError>
+    where
+        I: IntoIterator<Item = GuideSample>,
+    {
+        self.knots.clear();
+        self.version = version;
+        let r = Self::fill(&mut self.knots, samples);
+        if r.is_err() {
+            self.knots.clear();
+        }
+        r
+    }
+
+    fn fill<I>(knots: &mut Vec<Knot, GUIDE_CAPACITY>, samples: I) -> Result<(), GuideError>
+    where
+        I: IntoIterator<Item = GuideSample>,
+    {
+        for (index, g) in samples.into_iter().enumerate() {
             let finite = g.s.is_finite()
                 && g.mean
                     .iter()
@@ -252,6 +310,9 @@ impl GuideTable {
                 })
                 .map_err(|_| GuideError::TooLarge)?;
         }
+        if knots.len() < 2 {
+            return Err(GuideError::TooFewSamples);
+        }
         match (knots.first(), knots.last()) {
             (Some(a), Some(b)) if b.s > a.s => {}
             _ => return Err(GuideError::ZeroLength),
@@ -263,7 +324,7 @@ impl GuideTable {
                 return Err(GuideError::Unrepresentable { index });
             }
         }
-        Ok(Self { knots, version })
+        Ok(())
     }
 
     /// The upload version this table came with.
@@ -480,6 +541,56 @@ impl GuideLibrary {
             project: true,
         });
         Ok(())
+    }
+
+    /// [`GuideLibrary::set`] with the table built in place ([`GuideTable::refill`]): the
+    /// same result as `set(index, GuideTable::from_samples(..)?)` without moving a 4 KB table
+    /// through the stack. On a rejected table the slot is left empty (its guide, if any, is
+    /// gone at once, without a fade: the fixture's slew limit still blends the change).
+    ///
+    /// # Errors
+    /// [`GuideLoadError::Index`] for `index ≥ MAX_GUIDES` (nothing changes),
+    /// [`GuideLoadError::Table`] for a rejected table.
+    pub fn load<I>(&mut self, index: usize, version: u16, samples: I) -> Result<(), GuideLoadError>
+    where
+        I: IntoIterator<Item = GuideSample>,
+    {
+        let slot = self
+            .slots
+            .get_mut(index)
+            .ok_or(GuideLoadError::Index(BadGuideIndex(index)))?;
+        let presence = slot.as_ref().map_or(0.0, |s| s.presence);
+        let sl = slot.get_or_insert_with(|| Slot {
+            table: GuideTable::empty(),
+            s: 0.0,
+            sdot: 0.0,
+            presence: 0.0,
+            removing: false,
+            project: true,
+        });
+        match sl.table.refill(version, samples) {
+            Ok(()) => {
+                sl.s = sl.table.range().0;
+                sl.sdot = 0.0;
+                sl.presence = presence;
+                sl.removing = false;
+                sl.project = true;
+                Ok(())
+            }
+            Err(e) => {
+                *slot = None;
+                Err(GuideLoadError::Table(e))
+            }
+        }
+    }
+
+    /// Empties every slot at once (no fade) and zeroes the library's fade factor: the library
+    /// of a new controller, in place.
+    pub fn clear(&mut self) {
+        for slot in self.slots.iter_mut() {
+            *slot = None;
+        }
+        self.gain = 0.0;
     }
 
     /// Starts removing the guide in slot `index`: its force fades out over `guide_fade`, then
@@ -703,6 +814,90 @@ mod tests {
                 assert!(m.contains("sample 3"), "{m}");
             }
         }
+    }
+
+    fn rail(n: usize, y: f32) -> Vec<GuideSample, 80> {
+        (0..n)
+            .map(|i| {
+                let s = i as f32 / (n - 1) as f32;
+                GuideSample {
+                    s,
+                    mean: [0.4 + 0.1 * s, y + 0.01 * s * s, 0.3],
+                    dmean: [0.1, 0.02 * s, 0.0],
+                    cov_upper: [1e-4, 0.0, 0.0, 2e-4, 0.0, 1e-4 * (1.0 + s)],
+                }
+            })
+            .collect()
+    }
+
+    /// `load` (in place, from an iterator) gives bit for bit what `set(from_samples(..))`
+    /// gives, keeps a replaced guide's presence like `set`, rejects what `from_samples`
+    /// rejects with the same error and then leaves the slot empty.
+    #[test]
+    fn load_in_place_matches_set() {
+        let cfg = Config {
+            guide_fade: 0.01,
+            ..Config::default()
+        };
+        let (mut a, mut b) = (GuideLibrary::new(), GuideLibrary::new());
+        for (slot, y) in [(0, 0.0f32), (3, 0.004), (7, -0.003)] {
+            let r = rail(17, y);
+            a.set(slot, GuideTable::from_samples(2, &r).unwrap())
+                .unwrap();
+            b.load(slot, 2, r.iter().copied()).unwrap();
+        }
+        let x = Vector3::new(0.43, 0.001, 0.301);
+        let v = Vector3::new(0.05, 0.0, 0.0);
+        for k in 0..30 {
+            if k == 10 {
+                // A replacement keeps the presence.
+                let r = rail(9, 0.002);
+                a.set(3, GuideTable::from_samples(3, &r).unwrap()).unwrap();
+                b.load(3, 3, r.iter().copied()).unwrap();
+            }
+            a.advance_fades(1e-3, true, &cfg);
+            b.advance_fades(1e-3, true, &cfg);
+            let (fa, fb) = (
+                a.force(&x, &v, 1e-3, true, &cfg),
+                b.force(&x, &v, 1e-3, true, &cfg),
+            );
+            assert_eq!(fa, fb);
+            let bits = |o: &GuideOutput| o.force.map(f32::to_bits);
+            assert_eq!(bits(&fa), bits(&fb));
+        }
+        assert_eq!(b.table(3).map(GuideTable::version), Some(3));
+        for bad in [
+            {
+                let mut r = rail(2, 0.0);
+                r.truncate(1);
+                r
+            },
+            {
+                let mut r = rail(5, 0.0);
+                r[2].mean[1] = f32::NAN;
+                r
+            },
+            {
+                let mut r = rail(5, 0.0);
+                r[3].cov_upper[0] = -1.0;
+                r
+            },
+            rail(GUIDE_CAPACITY + 1, 0.0),
+        ] {
+            let want = GuideTable::from_samples(1, &bad).unwrap_err();
+            assert_eq!(
+                b.load(0, 1, bad.iter().copied()),
+                Err(GuideLoadError::Table(want))
+            );
+            assert!(b.table(0).is_none());
+        }
+        assert_eq!(
+            b.load(MAX_GUIDES, 1, rail(3, 0.0)),
+            Err(GuideLoadError::Index(BadGuideIndex(MAX_GUIDES)))
+        );
+        b.clear();
+        assert_eq!(b.loaded_mask(), 0);
+        assert_eq!(b.gain(), 0.0);
     }
 
     #[test]
