@@ -6,34 +6,58 @@
 //! whole point of building nalgebra with `libm-force` and of keeping the tick free of anything
 //! whose rounding depends on the machine.
 //!
-//! ## Blob format (postcard, little-endian varints; see `firmware/examples/golden.rs`)
-//! 1. a [`Header`]: magic, format version, the [`Config`], the trajectory table rows and the
-//!    number of tick records;
-//! 2. that many [`TickRecord`]s, one per tick, decoded one at a time
-//!    ([`postcard::take_from_bytes`]) so the replay needs no buffer for the whole sequence.
+//! ## Blob format 3 (postcard, little-endian varints; see `firmware/examples/golden.rs`)
+//! 1. a [`Header`]: magic, format version, number of segments;
+//! 2. per segment, a [`SegmentHeader`] (its [`Config`] and the counts of what follows), then
+//!    - that many [`TrajectorySample`] rows of its trajectory table (none: no table),
+//!    - that many guide uploads: a [`GuideUpload`] followed by its [`GuideSample`]s,
+//!    - that many tick records: a [`TickRecord`], followed by its [`VisionInput`] updates and
+//!      its guide uploads (each a [`GuideUpload`] and its samples).
+//!
+//! Every item is decoded on its own with [`postcard::take_from_bytes`] and goes straight into
+//! the controller: table rows through [`Controller::load_table`], guide samples through
+//! [`Controller::load_guide`] (both build the table in place from an iterator over the
+//! bytes), vision updates into one buffer of [`MAX_VISION_PER_RECORD`]. So the replay holds
+//! no table, no guide and no whole record by value, and its stack frame stays small beside
+//! the tick's (the Cortex-M image measures both).
+//!
+//! Each segment starts from the state of a new controller ([`Controller::reset`], no table,
+//! no guides: [`Controller::clear_guides`]) with the segment's configuration, trajectory
+//! table and guides installed. In each tick, the record's guide uploads are installed, then
+//! the guides of its `remove_guides` mask start fading out, then the tick runs.
 //!
 //! ## What is hashed (FNV-1a, 64 bit, over little-endian bytes)
-//! Per tick: both torque vectors, the fused fixture wrench, the vision and trajectory
-//! wrenches, both commanded end-effector wrenches, the TCP pose, the ramp, the mode and the
-//! status flags. Floats enter as their IEEE bit patterns, so a single flipped bit anywhere
-//! changes the hash.
+//! Per tick of every segment, in order: both torque vectors, the fused fixture wrench, the
+//! vision and trajectory wrenches, both commanded end-effector wrenches, the TCP pose, the
+//! guides' resultant force, every guide's weight and phase and the mask of loaded guides, the
+//! ramp, the mode and the status flags. Floats enter as their IEEE bit patterns, so a single
+//! flipped bit anywhere changes the hash.
+
+use core::marker::PhantomData;
 
 use heapless::Vec;
-use serde::{Deserialize, Serialize};
+use serde::{Deserialize, Serialize, de::DeserializeOwned};
 
 use crate::config::Config;
 use crate::controller::{Controller, Inputs, JointState, Mode, Outputs, VisionInput};
-use crate::trajectory::MAX_TABLE;
+use crate::guides::MAX_GUIDES;
 use crate::vision::MAX_EXPERTS;
 use shared::wire::cov::unpack6;
-use shared::wire::table::TrajectorySample;
+use shared::wire::table::{GuideSample, TrajectorySample};
 
 /// The blob's magic bytes.
 pub const MAGIC: [u8; 4] = *b"VFGS";
 /// The blob format version this module reads.
-pub const FORMAT: u16 = 2;
-/// Vision updates one tick record can hold (a camera frame of every expert plus removals).
+pub const FORMAT: u16 = 3;
+/// Vision updates one tick can carry at most: a camera frame of every expert plus removals
+/// (the capacity the no-panic image drives the tick with).
 pub const MAX_VISION_PER_TICK: usize = MAX_EXPERTS + 8;
+/// Vision updates one golden tick record may carry (the replay's buffer; the scenario's
+/// largest tick has a clear and a frame of twelve experts).
+pub const MAX_VISION_PER_RECORD: usize = 16;
+
+// `TickRecord::remove_guides` has a bit per guide slot.
+const _: () = assert!(MAX_GUIDES <= 8);
 
 /// The blob header.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -42,15 +66,35 @@ pub struct Header {
     pub magic: [u8; 4],
     /// [`FORMAT`].
     pub format: u16,
-    /// The controller configuration.
+    /// Number of segments that follow.
+    pub segments: u32,
+}
+
+/// The header of one segment.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SegmentHeader {
+    /// The controller configuration of the segment.
     pub config: Config,
-    /// The trajectory table (empty: none installed).
-    pub table: Vec<TrajectorySample, MAX_TABLE>,
-    /// Number of [`TickRecord`]s that follow.
+    /// [`TrajectorySample`] rows of its trajectory table that follow (0: no table).
+    pub table_rows: u32,
+    /// Guide uploads that follow, installed before the first tick.
+    pub guides: u32,
+    /// Number of [`TickRecord`]s that follow the guides.
     pub ticks: u32,
 }
 
-/// The inputs of one tick.
+/// One guide upload: a [`GuideUpload`] followed by `samples` [`GuideSample`]s.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct GuideUpload {
+    /// Slot index (`0..MAX_GUIDES`).
+    pub slot: u8,
+    /// Upload version.
+    pub version: u16,
+    /// [`GuideSample`]s that follow.
+    pub samples: u32,
+}
+
+/// The inputs of one tick (its vision updates and guide uploads follow it in the blob).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct TickRecord {
     /// Controller time (µs).
@@ -59,8 +103,13 @@ pub struct TickRecord {
     pub remote: Option<JointState>,
     /// Input device joint state, if one arrived.
     pub input: Option<JointState>,
-    /// Vision updates of this tick, in order.
-    pub vision: Vec<VisionInput, MAX_VISION_PER_TICK>,
+    /// [`VisionInput`] updates of this tick that follow, in order (at most
+    /// [`MAX_VISION_PER_RECORD`]).
+    pub vision: u32,
+    /// Guide uploads that follow the vision updates, installed before the tick.
+    pub guides: u32,
+    /// Bit `n`: start removing guide `n` before the tick (after the uploads).
+    pub remove_guides: u8,
 }
 
 /// Why a blob could not be replayed.
@@ -74,6 +123,10 @@ pub enum GoldenError {
     BadConfig,
     /// The trajectory table was rejected.
     BadTable,
+    /// A guide upload was rejected (bad slot or table).
+    BadGuide,
+    /// A tick record carries more than [`MAX_VISION_PER_RECORD`] vision updates.
+    TooManyUpdates,
     /// Bytes left after the last record.
     TrailingBytes,
 }
@@ -89,6 +142,10 @@ impl core::fmt::Display for GoldenError {
             GoldenError::BadTable => {
                 "golden scenario: the controller rejected its trajectory table"
             }
+            GoldenError::BadGuide => "golden scenario: the controller rejected a guide upload",
+            GoldenError::TooManyUpdates => {
+                "golden scenario: a tick record has more vision updates than the replay holds"
+            }
             GoldenError::TrailingBytes => "golden scenario: bytes left after the last record",
         })
     }
@@ -101,8 +158,10 @@ impl core::error::Error for GoldenError {}
 pub struct Summary {
     /// FNV-1a 64 over every tick's outputs (see the module docs).
     pub hash: u64,
-    /// Ticks replayed.
+    /// Ticks replayed, all segments.
     pub ticks: u32,
+    /// Segments replayed.
+    pub segments: u32,
     /// OR of all status flags seen (which paths the scenario exercised).
     pub flags_seen: u32,
     /// Ticks spent in [`Mode::Running`].
@@ -160,6 +219,10 @@ pub fn hash_outputs(h: &mut Fnv1a, out: &Outputs) {
     h.f32s(&t.w_remote);
     h.f32s(&t.w_input);
     h.f32s(&t.x_ee);
+    h.f32s(&t.w_guides);
+    h.f32s(&t.guide_weights);
+    h.f32s(&t.guide_phase);
+    h.u32(u32::from(t.guides_loaded));
     h.f32s(&[out.status.ramp]);
     h.u32(match out.status.mode {
         Mode::Safe => 0,
@@ -168,39 +231,134 @@ pub fn hash_outputs(h: &mut Fnv1a, out: &Outputs) {
     h.u32(out.status.flags);
 }
 
-/// Configures `c` as a header says: its configuration and its trajectory table (two LWR4
-/// models are the caller's; [`replay`] uses [`Controller::lwr4_default`]). In place, so a
-/// target can keep its one controller in static memory instead of moving 30 KB by value.
-///
-/// # Errors
-/// [`GoldenError::BadHeader`], [`GoldenError::BadConfig`], [`GoldenError::BadTable`].
-pub fn configure(c: &mut Controller, h: &Header) -> Result<(), GoldenError> {
-    if h.magic != MAGIC || h.format != FORMAT {
-        return Err(GoldenError::BadHeader);
-    }
-    c.set_config(h.config).map_err(|_| GoldenError::BadConfig)?;
-    c.reset();
-    c.clear_table();
-    if !h.table.is_empty() {
-        let rows = h.table.iter().map(|r| (r.t, r.mean, unpack6(&r.cov_upper)));
-        c.load_table(1, rows).map_err(|_| GoldenError::BadTable)?;
-    }
-    Ok(())
+/// Decodes one `T` from the front of `rest` and advances it.
+fn take<T: DeserializeOwned>(rest: &mut &[u8]) -> Result<T, GoldenError> {
+    let (v, r) = postcard::take_from_bytes::<T>(rest).map_err(|_| GoldenError::Decode)?;
+    *rest = r;
+    Ok(v)
 }
 
-/// The [`Inputs`] of a record.
-pub fn inputs_of(rec: &TickRecord) -> Inputs<'_> {
-    Inputs {
-        remote: rec.remote,
-        input: rec.input,
-        vision: rec.vision.as_slice(),
-        hold: 0,
+/// `left` items decoded one at a time from the front of `rest` (for the in-place loaders);
+/// a decoding error ends the iteration and sets `failed`.
+struct Items<'a, 'b, T> {
+    rest: &'b mut &'a [u8],
+    left: u32,
+    failed: bool,
+    _t: PhantomData<T>,
+}
+
+impl<'a, 'b, T> Items<'a, 'b, T> {
+    fn new(rest: &'b mut &'a [u8], left: u32) -> Self {
+        Self {
+            rest,
+            left,
+            failed: false,
+            _t: PhantomData,
+        }
     }
+
+    /// Everything was decoded (nothing failed, nothing left).
+    fn complete(&self) -> bool {
+        !self.failed && self.left == 0
+    }
+}
+
+impl<T: DeserializeOwned> Iterator for Items<'_, '_, T> {
+    type Item = T;
+
+    fn next(&mut self) -> Option<T> {
+        if self.left == 0 {
+            return None;
+        }
+        match take::<T>(self.rest) {
+            Ok(v) => {
+                self.left -= 1;
+                Some(v)
+            }
+            Err(_) => {
+                self.failed = true;
+                self.left = 0;
+                None
+            }
+        }
+    }
+}
+
+/// Decodes one guide upload from the front of `rest` into its slot of `c`, in place.
+#[inline(never)]
+fn load_guide(c: &mut Controller, rest: &mut &[u8]) -> Result<(), GoldenError> {
+    let g: GuideUpload = take(rest)?;
+    let mut items = Items::<GuideSample>::new(rest, g.samples);
+    let r = c.load_guide(usize::from(g.slot), g.version, &mut items);
+    if !items.complete() {
+        return Err(GoldenError::Decode);
+    }
+    r.map_err(|_| GoldenError::BadGuide)
+}
+
+/// Decodes a segment header from the front of `rest` and configures `c` as it says: its
+/// configuration, the state of a new controller, its trajectory table and its guides, all
+/// decoded from `rest` straight into `c` (two LWR4 models are the caller's; [`replay`] uses
+/// [`Controller::lwr4_default`]). In place, so a target can keep its one controller in static
+/// memory instead of moving it by value. Returns the segment's number of ticks.
+///
+/// # Errors
+/// [`GoldenError::Decode`], [`GoldenError::BadConfig`], [`GoldenError::BadTable`],
+/// [`GoldenError::BadGuide`].
+#[inline(never)]
+pub fn configure(c: &mut Controller, rest: &mut &[u8]) -> Result<u32, GoldenError> {
+    let seg: SegmentHeader = take(rest)?;
+    c.set_config(seg.config)
+        .map_err(|_| GoldenError::BadConfig)?;
+    c.reset();
+    c.clear_table();
+    c.clear_guides();
+    if seg.table_rows > 0 {
+        let mut items = Items::<TrajectorySample>::new(rest, seg.table_rows);
+        let r = c.load_table(
+            1,
+            (&mut items).map(|r| (r.t, r.mean, unpack6(&r.cov_upper))),
+        );
+        if !items.complete() {
+            return Err(GoldenError::Decode);
+        }
+        r.map_err(|_| GoldenError::BadTable)?;
+    }
+    for _ in 0..seg.guides {
+        load_guide(c, rest)?;
+    }
+    Ok(seg.ticks)
+}
+
+/// Decodes one tick record from the front of `rest`: its vision updates into `vision`, its
+/// guide uploads and removals into `c`. Returns the record (its counts already consumed).
+#[inline(never)]
+fn prepare_tick(
+    c: &mut Controller,
+    rest: &mut &[u8],
+    vision: &mut Vec<VisionInput, MAX_VISION_PER_RECORD>,
+) -> Result<TickRecord, GoldenError> {
+    let rec: TickRecord = take(rest)?;
+    vision.clear();
+    for _ in 0..rec.vision {
+        vision
+            .push(take(rest)?)
+            .map_err(|_| GoldenError::TooManyUpdates)?;
+    }
+    for _ in 0..rec.guides {
+        load_guide(c, rest)?;
+    }
+    for slot in 0..MAX_GUIDES {
+        if rec.remove_guides & (1 << slot) != 0 {
+            c.remove_guide(slot).map_err(|_| GoldenError::BadGuide)?;
+        }
+    }
+    Ok(rec)
 }
 
 /// Replays a blob into `c` (built with two LWR4 models; [`configure`] resets it to the state
-/// of a new controller); `step` runs each tick (so a target
-/// can time it) and must return the controller's outputs — normally `|c, now, i| c.step(now, i)`.
+/// of a new controller at every segment); `step` runs each tick (so a target can time it) and
+/// must return the controller's outputs — normally `|c, now, i| c.step(now, i)`.
 ///
 /// # Errors
 /// [`GoldenError`] for a malformed blob.
@@ -209,28 +367,39 @@ pub fn replay_with(
     c: &mut Controller,
     mut step: impl FnMut(&mut Controller, u64, &Inputs<'_>) -> Outputs,
 ) -> Result<Summary, GoldenError> {
-    let (header, mut rest) =
-        postcard::take_from_bytes::<Header>(blob).map_err(|_| GoldenError::Decode)?;
-    configure(c, &header)?;
+    let mut rest = blob;
+    let header: Header = take(&mut rest)?;
+    if header.magic != MAGIC || header.format != FORMAT {
+        return Err(GoldenError::BadHeader);
+    }
     let mut h = Fnv1a::default();
     let mut s = Summary {
         hash: 0,
         ticks: 0,
+        segments: 0,
         flags_seen: 0,
         running_ticks: 0,
     };
-    for _ in 0..header.ticks {
-        let (rec, r) =
-            postcard::take_from_bytes::<TickRecord>(rest).map_err(|_| GoldenError::Decode)?;
-        rest = r;
-        let inputs = inputs_of(&rec);
-        let out = step(c, rec.now_us, &inputs);
-        hash_outputs(&mut h, &out);
-        s.ticks += 1;
-        s.flags_seen |= out.status.flags;
-        if out.status.mode == Mode::Running {
-            s.running_ticks += 1;
+    let mut vision = Vec::new();
+    for _ in 0..header.segments {
+        let ticks = configure(c, &mut rest)?;
+        for _ in 0..ticks {
+            let rec = prepare_tick(c, &mut rest, &mut vision)?;
+            let inputs = Inputs {
+                remote: rec.remote,
+                input: rec.input,
+                vision: vision.as_slice(),
+                hold: 0,
+            };
+            let out = step(c, rec.now_us, &inputs);
+            hash_outputs(&mut h, &out);
+            s.ticks += 1;
+            s.flags_seen |= out.status.flags;
+            if out.status.mode == Mode::Running {
+                s.running_ticks += 1;
+            }
         }
+        s.segments += 1;
     }
     if !rest.is_empty() {
         return Err(GoldenError::TrailingBytes);
@@ -276,6 +445,8 @@ mod tests {
             GoldenError::BadHeader,
             GoldenError::BadConfig,
             GoldenError::BadTable,
+            GoldenError::BadGuide,
+            GoldenError::TooManyUpdates,
             GoldenError::TrailingBytes,
         ];
         // Exhaustive: a new variant does not compile until it is listed above.
@@ -285,6 +456,8 @@ mod tests {
                 | GoldenError::BadHeader
                 | GoldenError::BadConfig
                 | GoldenError::BadTable
+                | GoldenError::BadGuide
+                | GoldenError::TooManyUpdates
                 | GoldenError::TrailingBytes => {}
             }
         }
