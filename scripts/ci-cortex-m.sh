@@ -8,7 +8,9 @@
 #   2. checks the image's hash against the host's (`cargo run -p firmware --example golden --
 #      hash`), bit for bit;
 #   3. checks the maximum instructions per tick at 16 experts (steady ticks and camera-frame
-#      ticks) against the bounds below. Under -icount the count is deterministic, so the only
+#      ticks) against the bounds below: of the teleoperation sweep (the numbered variants,
+#      `sweep n=16 v=0..5`), and separately of the variants with the library of guides
+#      (`v=guides`, `v=comanipulation`). Under -icount the count is deterministic, so the only
 #      way to fail is a change of code, compiler or QEMU version — not load.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -21,6 +23,14 @@ cd "$(dirname "$0")/.."
 # measurements.
 BOUND_16_NOFRAME=${BOUND_16_NOFRAME:-50500}
 BOUND_16_FRAME=${BOUND_16_FRAME:-60500}
+# The guide variants (firmware/src/sweep.rs: MAX_GUIDES = 8 guides of 64 samples on top of
+# every fixture of teleoperation variant 1, and the same in co-manipulation), measured with
+# rustc 1.95 / QEMU 7.2 at 16 experts: 58,760 instructions for the steady tick, 90,440 for
+# the worst (a re-acquiring camera frame in the tick that re-uploads all eight guides, which
+# projects the end effector onto every rail); the bounds are 2.1 % / 1.7 % above. Not part
+# of the bounds above, which keep meaning the teleoperation tick of seed 000.
+BOUND_16_GUIDES_NOFRAME=${BOUND_16_GUIDES_NOFRAME:-60000}
+BOUND_16_GUIDES_FRAME=${BOUND_16_GUIDES_FRAME:-92000}
 
 scripts/deploy-build.sh mps2-an386
 log=target/deploy/mps2-an386/qemu.log
@@ -36,16 +46,26 @@ echo "golden on the Cortex-M4F: $target_hash"
 }
 
 ipc=$(sed -n 's/.*instr_per_count_milli=\([0-9]*\).*/\1/p' "$log")
-read -r max maxnf < <(awk -v ipc="$ipc" '
-  /^sweep n=16 / {
+# max_of REGEX: the maxima (any tick, ticks without a camera frame) over the matching lines.
+max_of() {
+  awk -v ipc="$ipc" -v re="$1" '
+  $0 ~ re {
     for (i = 1; i <= NF; i++) { split($i, kv, "="); v[kv[1]] = kv[2] }
     if (v["max_counts"] > m) m = v["max_counts"]
     if (v["max_noframe_counts"] > n) n = v["max_noframe_counts"]
   }
-  END { printf "%d %d\n", m * ipc / 1000, n * ipc / 1000 }' "$log")
+  END { printf "%d %d\n", m * ipc / 1000, n * ipc / 1000 }' "$log"
+}
+read -r max maxnf < <(max_of '^sweep n=16 v=[0-9]+ ')
 echo "16 experts, M4F, max instructions per tick: $maxnf without a camera frame (bound $BOUND_16_NOFRAME), $max with one (bound $BOUND_16_FRAME)"
 [ "$maxnf" -gt 0 ] && [ "$maxnf" -le "$BOUND_16_NOFRAME" ] && [ "$max" -le "$BOUND_16_FRAME" ] || {
   echo "FAIL: instruction count above the bound" >&2
+  exit 1
+}
+read -r gmax gmaxnf < <(max_of '^sweep n=16 v=(guides|comanipulation) ')
+echo "16 experts and 8 guides (teleoperation and co-manipulation), M4F, max instructions per tick: $gmaxnf without a camera frame (bound $BOUND_16_GUIDES_NOFRAME), $gmax with one and all guides re-uploaded (bound $BOUND_16_GUIDES_FRAME)"
+[ "$gmaxnf" -gt 0 ] && [ "$gmaxnf" -le "$BOUND_16_GUIDES_NOFRAME" ] && [ "$gmax" -le "$BOUND_16_GUIDES_FRAME" ] || {
+  echo "FAIL: instruction count of the guide tick above the bound" >&2
   exit 1
 }
 # Authentication (docs/security.md, docs/deploy.md): the node receiving the signed frames of a

@@ -8,8 +8,15 @@
 //! writes one profile per tick (in sweep order: variant 0..VARIANTS, then tick); its
 //! `totals:` line is that tick's instruction count. `scripts/timing.sh` takes the maximum.
 //! The same scenarios, in the same order, run in the Cortex-M image under QEMU.
+//!
+//! A second argument selects the variants: `teleop` (the default: the six teleoperation
+//! variants, what `scripts/timing.sh` counts), `guides` or `comanipulation` (the variant with
+//! the library of guides, teleoperated or co-manipulated; `firmware::sweep::GUIDES_VARIANT`),
+//! or `all`.
 
-use firmware::sweep::{MEASURED, Scenario, VARIANTS};
+use firmware::sweep::{
+    ALL_VARIANTS, COMANIPULATION_VARIANT, GUIDES_VARIANT, MEASURED, Scenario, VARIANTS,
+};
 use firmware::{Controller, Inputs};
 
 #[inline(never)]
@@ -29,10 +36,23 @@ fn main() {
             std::process::exit(2)
         }
     };
+    let variants = match std::env::args().nth(2).as_deref() {
+        None | Some("teleop") => 0..VARIANTS,
+        Some("guides") => GUIDES_VARIANT..GUIDES_VARIANT + 1,
+        Some("comanipulation") => COMANIPULATION_VARIANT..COMANIPULATION_VARIANT + 1,
+        Some("all") => 0..ALL_VARIANTS,
+        Some(other) => {
+            eprintln!(
+                "usage: sweep_count EXPERTS [teleop|guides|comanipulation|all] (got {other:?})"
+            );
+            std::process::exit(2)
+        }
+    };
+    let nv = variants.len();
     let mut c = Box::new(Controller::lwr4_default().expect("default config is valid"));
     let mut acc = 0.0f32;
     let mut frames = Vec::new();
-    for v in 0..VARIANTS {
+    for v in variants {
         let s = Scenario::new(&mut c, n, v).expect("sweep config is valid");
         s.run(&mut c, |c, now, i, frame| {
             acc += measured_tick(c, now, i);
@@ -46,7 +66,7 @@ fn main() {
         .map(|(i, _)| i.to_string())
         .collect();
     println!(
-        "experts={n} variants={VARIANTS} measured={MEASURED} ticks={} frame_ticks={} checksum={acc}",
+        "experts={n} variants={nv} measured={MEASURED} ticks={} frame_ticks={} checksum={acc}",
         frames.len(),
         frame_ticks.join(",")
     );

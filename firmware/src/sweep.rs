@@ -23,22 +23,60 @@
 //! ids (the tracker re-acquired them) and the insertion path is measured too.
 //! All fixtures are on: vision MoE with the initialisation expert, trajectory, PoE, coupling,
 //! reflection and `τ = Jᵀw` for both 7-joint arms.
+//!
+//! Two more variants ([`ALL_VARIANTS`]; labelled by [`label`], not by a number, so the
+//! scripts' bounds on the teleoperation sweep keep their meaning) add seed 001's library of
+//! guides to variant [`GUIDE_BASE`] (its pose, experts, table and target):
+//! - [`GUIDES_VARIANT`] (`guides`): [`MAX_GUIDES`] guides of [`GUIDE_CAPACITY`] samples each,
+//!   curved rails 2–23 mm from the end effector in eight directions (every guide's phase
+//!   dynamics, Cholesky factor and responsibility is paid each tick), soft weighting, on top
+//!   of every fixture of the teleoperation tick;
+//! - [`COMANIPULATION_VARIANT`] (`comanipulation`): the same with `Config::comanipulation`
+//!   (no input device: no coupling, no input torques) — the co-manipulation tick with every
+//!   fixture on.
+//!
+//! In both, all guides are uploaded again before measured tick [`REUPLOAD_AT`], a
+//! re-acquiring camera-frame tick, so that tick pays the frame and the projection of the end
+//! effector onto every rail at once (what an upload, or the recovery from the safe state,
+//! costs): `max` is that worst case, `max_noframe` the steady guide tick.
 
 use heapless::Vec;
 use nalgebra::{Matrix6, UnitQuaternion, Vector3};
 use shared::Pose;
 use shared::kinematics::ArmModel;
 
-use crate::config::Config;
+use crate::config::{Config, GuideWeighting};
 use crate::controller::{Controller, Inputs, JointState, VisionInput};
+use crate::guides::MAX_GUIDES;
 use crate::trajectory::MAX_TABLE;
 use crate::vision::MAX_EXPERTS;
-use shared::wire::cov::pack6;
+use shared::wire::cov::{pack3, pack6};
+use shared::wire::table::{GUIDE_CAPACITY, GuideSample};
 
 /// Expert counts of the sweep.
 pub const EXPERT_COUNTS: [usize; 4] = [1, 4, 16, 32];
-/// Variants per expert count.
+/// Teleoperation variants per expert count (numbered `0..VARIANTS`).
 pub const VARIANTS: usize = 6;
+/// The variant with the library of guides ([`label`] `guides`).
+pub const GUIDES_VARIANT: usize = VARIANTS;
+/// The co-manipulation variant with the library of guides ([`label`] `comanipulation`).
+pub const COMANIPULATION_VARIANT: usize = VARIANTS + 1;
+/// All variants: the teleoperation ones, then [`GUIDES_VARIANT`] and [`COMANIPULATION_VARIANT`].
+pub const ALL_VARIANTS: usize = VARIANTS + 2;
+/// The teleoperation variant the two guide variants build on (a ring of experts that go stale
+/// between frames, the target 20 cm off: the fade path and the initialisation expert paid).
+pub const GUIDE_BASE: usize = 1;
+/// Tick (counted from the scenario's start, measured) before which the guide variants upload
+/// all their guides again: a camera frame that starts with a `Clear`.
+pub const REUPLOAD_AT: u32 = FRAME_EVERY * REACQUIRE_EVERY;
+const _: () = assert!(REUPLOAD_AT >= WARMUP && REUPLOAD_AT < WARMUP + MEASURED);
+const LABELS: [&str; ALL_VARIANTS] = ["0", "1", "2", "3", "4", "5", "guides", "comanipulation"];
+
+/// The label of `variant` in the `sweep n=… v=…` lines: its number for the teleoperation
+/// variants, `guides` and `comanipulation` for the two others.
+pub fn label(variant: usize) -> &'static str {
+    LABELS.get(variant).copied().unwrap_or("?")
+}
 /// Unmeasured ticks at the start of each scenario (experts arrive, the ramp completes).
 pub const WARMUP: u32 = 4;
 /// Measured ticks per scenario.
@@ -78,7 +116,14 @@ pub struct Scenario {
     /// The re-acquiring camera frame: a `Clear`, then an upsert of every expert; the
     /// other frames are the same without the `Clear` ([`Scenario::vision`]).
     pub frame: Vec<VisionInput, { MAX_EXPERTS + 1 }>,
+    /// The teleoperation variant (pose, motion, layout).
     variant: usize,
+    /// Guides installed ([`GUIDES_VARIANT`], [`COMANIPULATION_VARIANT`]).
+    guides: bool,
+    /// No input device ([`COMANIPULATION_VARIANT`]).
+    comanipulation: bool,
+    /// The end effector's position at tick 0 (where the rails are laid).
+    origin: Vector3<f32>,
 }
 
 /// The joint state of the remote arm of `variant` at tick `k`.
@@ -123,12 +168,63 @@ fn expert_cov(rng: &mut Rng) -> Matrix6<f32> {
     c * (1.0 + 0.5 * rng.uniform().abs())
 }
 
+/// Sample `d` of guide `g`: a rail bent in a circular arc (radius 0.5 m) through the point
+/// `2 + 3g` mm from `origin` in direction `g·45°` about z, running perpendicular to that
+/// offset over 20 cm; the end effector sits near the middle of its phase range. The
+/// covariance is a full SPD 3×3 growing along the rail.
+fn rail_sample(origin: &Vector3<f32>, g: usize, d: usize) -> GuideSample {
+    let s = d as f32 / (GUIDE_CAPACITY - 1) as f32;
+    let a = g as f32 * core::f32::consts::FRAC_PI_4;
+    let (ca, sa) = (libm::cosf(a), libm::sinf(a));
+    let off = Vector3::new(ca, sa, 0.0) * (0.002 + 0.003 * g as f32);
+    let along = Vector3::new(-sa, ca, 0.3).normalize();
+    let bend = Vector3::new(ca, sa, 0.0);
+    // Arc length u from the middle; the arc bends towards +bend with radius r.
+    let (len, r) = (0.2f32, 0.5f32);
+    let u = len * (s - 0.5);
+    let (cu, su) = (libm::cosf(u / r), libm::sinf(u / r));
+    let m = origin + off + along * (r * su) + bend * (r * (1.0 - cu));
+    let dm = (along * cu + bend * su) * len;
+    let sd = 0.004 * (1.0 + s) * (1.0 + 0.1 * g as f32);
+    let var = sd * sd;
+    let c = nalgebra::Matrix3::new(
+        var,
+        0.2 * var,
+        0.1 * var,
+        0.2 * var,
+        1.2 * var,
+        -0.1 * var,
+        0.1 * var,
+        -0.1 * var,
+        0.8 * var,
+    );
+    GuideSample {
+        s,
+        mean: [m.x, m.y, m.z],
+        dmean: [dm.x, dm.y, dm.z],
+        cov_upper: pack3(&c),
+    }
+}
+
+/// Installs the [`MAX_GUIDES`] rails of [`rail_sample`] around `origin`, each built in place
+/// ([`Controller::load_guide`]: no 4 KB table on the stack). The rails are valid; a rejected
+/// one would only leave its slot empty.
+fn load_guides(c: &mut Controller, origin: &Vector3<f32>) {
+    for g in 0..MAX_GUIDES {
+        let _ = c.load_guide(g, 1, (0..GUIDE_CAPACITY).map(|d| rail_sample(origin, g, d)));
+    }
+}
+
 impl Scenario {
     /// The scenario `(experts, variant)`, configuring `controller` (built with two LWR4 models)
-    /// for it: configuration, table, and the state of a new controller; `experts` is clamped to [`MAX_EXPERTS`]. `None` only
-    /// if the built-in configuration were rejected (it is valid).
+    /// for it: configuration, table, guides, and the state of a new controller; `experts` is
+    /// clamped to [`MAX_EXPERTS`], `variant` taken modulo [`ALL_VARIANTS`]. `None` only if the
+    /// built-in configuration were rejected (it is valid).
     pub fn new(controller: &mut Controller, experts: usize, variant: usize) -> Option<Self> {
-        let variant = variant % VARIANTS;
+        let kind = variant % ALL_VARIANTS;
+        let guides = kind >= VARIANTS;
+        let comanipulation = kind == COMANIPULATION_VARIANT;
+        let variant = if guides { GUIDE_BASE } else { kind };
         let n = experts.min(MAX_EXPERTS);
         let model = ArmModel::<f32>::lwr4();
         let x_ee = model.fk(&remote_joints(variant, 0).q);
@@ -142,7 +238,7 @@ impl Scenario {
             x_ee.orientation,
         );
         let stale = variant % 2 == 1;
-        let cfg = Config {
+        let mut cfg = Config {
             x_targ: x_targ.to_array(),
             // Odd variants: experts fade 5 ms after each frame (the fade path is paid),
             // and are never dropped within the scenario.
@@ -155,11 +251,22 @@ impl Scenario {
             recover_ramp: crate::envelope::MIN_RECOVER_RAMP,
             ..Config::default()
         };
+        if guides {
+            cfg.enable.guides = true;
+            cfg.comanipulation = comanipulation;
+            cfg.guide_weighting = GuideWeighting::Soft;
+            // Full presence within the warm-up.
+            cfg.guide_fade = 0.002;
+        }
         // The configuration above is valid; `None` rather than a panic keeps this module
         // usable from the panic-free images. Reset in place: the state of a new controller.
         controller.set_config(cfg).ok()?;
         controller.reset();
         controller.clear_table();
+        controller.clear_guides();
+        if guides {
+            load_guides(controller, &x_ee.position);
+        }
 
         // Trajectory: 64 samples along a 20 cm path whose orientation turns by 0.6 rad; the
         // end effector sits at its start, middle, end or past the end depending on variant.
@@ -245,7 +352,13 @@ impl Scenario {
                 cov_upper: pack6(&expert_cov(&mut rng)),
             });
         }
-        Some(Self { frame, variant })
+        Some(Self {
+            frame,
+            variant,
+            guides,
+            comanipulation,
+            origin: x_ee.position,
+        })
     }
 
     /// Controller time of tick `k` (µs).
@@ -270,36 +383,79 @@ impl Scenario {
         }
     }
 
-    /// The inputs of tick `k`.
+    /// The inputs of tick `k` (no input device in [`COMANIPULATION_VARIANT`]).
     pub fn inputs(&self, k: u32) -> Inputs<'_> {
         Inputs {
             remote: Some(remote_joints(self.variant, k)),
-            input: Some(input_joints(self.variant, k)),
+            input: (!self.comanipulation).then(|| input_joints(self.variant, k)),
             vision: self.vision(k),
             hold: 0,
         }
     }
 
     /// Runs the scenario: [`WARMUP`] ticks through `Controller::step`, then [`MEASURED`]
-    /// ticks through `measured(controller, now, inputs, has_frame)`.
+    /// ticks through `measured(controller, now, inputs, has_frame)`; the guide variants
+    /// upload their guides again (unmeasured) before tick [`REUPLOAD_AT`].
     pub fn run(
         &self,
         c: &mut Controller,
         mut measured: impl FnMut(&mut Controller, u64, &Inputs<'_>, bool),
     ) {
-        let variant = self.variant;
         for k in 0..WARMUP + MEASURED {
-            let inputs = Inputs {
-                remote: Some(remote_joints(variant, k)),
-                input: Some(input_joints(variant, k)),
-                vision: self.vision(k),
-                hold: 0,
-            };
+            if self.guides && k == REUPLOAD_AT {
+                load_guides(c, &self.origin);
+            }
+            let inputs = self.inputs(k);
             if k < WARMUP {
                 let _ = c.step(Self::now_us(k), &inputs);
             } else {
                 measured(c, Self::now_us(k), &inputs, Self::has_frame(k));
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::controller::{Mode, flags};
+
+    /// The guide variants run every guide and, in co-manipulation, no input device; the
+    /// teleoperation variants run no guide.
+    #[test]
+    fn the_guide_variants_exercise_the_guide_tick() {
+        let mut c = Controller::lwr4_default().unwrap();
+        for v in 0..ALL_VARIANTS {
+            let s = Scenario::new(&mut c, 16, v).unwrap();
+            let (mut ticks, mut active, mut all_weighted) = (0, 0, 0);
+            s.run(&mut c, |c, now, i, _| {
+                let out = c.step(now, i);
+                ticks += 1;
+                assert_eq!(out.status.mode, Mode::Running, "variant {}", label(v));
+                if out.status.flags & flags::GUIDES_ACTIVE != 0 {
+                    active += 1;
+                }
+                if out.telemetry.guide_weights.iter().all(|&w| w > 0.0) {
+                    all_weighted += 1;
+                }
+                if v == COMANIPULATION_VARIANT {
+                    assert!(i.input.is_none());
+                    assert_eq!(out.tau_input, [0.0; 7]);
+                    assert_eq!(out.status.flags & flags::INPUT_STALE, 0);
+                }
+            });
+            assert_eq!(ticks, MEASURED);
+            if v >= VARIANTS {
+                assert_eq!(active, MEASURED, "variant {}", label(v));
+                assert_eq!(all_weighted, MEASURED, "variant {}", label(v));
+                assert_eq!(c.guides().loaded_mask(), 0xff);
+            } else {
+                assert_eq!(active, 0);
+                assert_eq!(c.guides().loaded_mask(), 0);
+            }
+        }
+        assert_eq!(label(GUIDES_VARIANT), "guides");
+        assert_eq!(label(COMANIPULATION_VARIANT), "comanipulation");
+        assert_eq!(label(3), "3");
     }
 }

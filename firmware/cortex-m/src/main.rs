@@ -51,7 +51,7 @@ mod image {
     use firmware::Controller;
     use firmware::golden;
     use firmware::node::Node;
-    use firmware::sweep::{self, EXPERT_COUNTS, Scenario, VARIANTS};
+    use firmware::sweep::{self, EXPERT_COUNTS, Scenario};
     use shared::kinematics::ArmModel;
     use shared::wire::secoc::Key;
 
@@ -320,9 +320,10 @@ mod image {
     #[inline(never)]
     fn sweep_run(ctl: &mut Controller, empty: u32) {
         for &n in &EXPERT_COUNTS {
-            for v in 0..VARIANTS {
+            // The teleoperation variants, then `guides` and `comanipulation`.
+            for v in 0..sweep::ALL_VARIANTS {
                 let Some(s) = Scenario::new(ctl, n, v) else {
-                    hprintln!("sweep n={} v={} setup failed", n, v);
+                    hprintln!("sweep n={} v={} setup failed", n, sweep::label(v));
                     continue;
                 };
                 let (mut max, mut max_nf, mut sum, mut k) = (0u32, 0u32, 0u64, 0u32);
@@ -339,7 +340,7 @@ mod image {
                 hprintln!(
                     "sweep n={} v={} ticks={} max_counts={} max_noframe_counts={} mean_counts={}",
                     n,
-                    v,
+                    sweep::label(v),
                     k,
                     max,
                     max_nf,
@@ -403,7 +404,7 @@ mod image {
         syst.set_reload(97);
         syst.clear_current();
         syst.enable_interrupt();
-        for v in 0..VARIANTS {
+        for v in 0..sweep::VARIANTS {
             if let Some(s) = Scenario::new(ctl, 16, v) {
                 s.run(ctl, |c, now, i, frame| {
                     // SAFETY: a plain flag, read by the SysTick handler only.

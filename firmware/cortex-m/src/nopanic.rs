@@ -9,7 +9,9 @@
 //!   NaNs included, any vision updates up to a full frame, any hold reasons; on a controller
 //!   that holds any configuration `set_config` accepts (also the co-manipulation variant:
 //!   `comanipulation` with the guides enabled), any trajectory table or none, and guides in
-//!   any slot index, so the guide tick runs too;
+//!   any slot index — installed whole (`set_guide`), built in place from any samples
+//!   (`load_guide`, what the golden replay and the sweep use), removed, or all cleared
+//!   (`clear_guides`) — so the guide tick runs too, in teleoperation and co-manipulation;
 //! - **the upload decoders** (`drive_controller`): `shared::wire::table::decode_config`,
 //!   `decode_table` for trajectory and for guide samples, on any bytes of any length up to
 //!   the receiver's capacity, and what the node builds from them:
@@ -74,7 +76,8 @@ mod image {
         /// remote / input joint state; 5: the co-manipulation variant of `config`; 6: a
         /// guide from `guide_rows` into `guide_slot`; 7: remove guide `guide_slot`;
         /// 8–10: decode `bytes` as a configuration, a trajectory table, a guide table (into
-        /// `guide_slot`); 16–31: the node's hold reasons.
+        /// `guide_slot`); 11: a guide from `guide_rows` built in place (`load_guide`);
+        /// 12: clear all guides; 16–31: the node's hold reasons.
         flags: u32,
         remote: JointState,
         input: JointState,
@@ -226,8 +229,17 @@ mod image {
                 let _ = c.set_guide(slot, t);
             }
         }
+        if flags & (1 << 11) != 0 {
+            let rows: [GuideSample; GUIDE_CAPACITY + 1] =
+                vread(unsafe { addr_of!((*mb).guide_rows) });
+            let n = vread(unsafe { addr_of!((*mb).n_guide_rows) }) as usize;
+            let _ = c.load_guide(slot, version, rows.iter().take(n).copied());
+        }
         if flags & (1 << 7) != 0 {
             let _ = c.remove_guide(slot);
+        }
+        if flags & (1 << 12) != 0 {
+            c.clear_guides();
         }
         if flags & (7 << 8) != 0 {
             let bytes: [u8; RECEIVER_CAPACITY] = vread(unsafe { addr_of!((*mb).bytes) });
