@@ -73,6 +73,15 @@ echo "16 experts and 8 guides (teleoperation and co-manipulation), M4F, max inst
 # loader. Measured with rustc 1.95 / QEMU 7.2: 768,200 instructions to receive them, of which
 # 694,960 are the AES-CMAC (RustCrypto `aes` fixslice, no AES hardware), 61,400 for the node's
 # tick. The bound is 2 % above the receive figure.
+# Peak stack of the whole image run (boot, golden run, sweep, authentication cost), painted
+# and scanned under QEMU: deterministic, and the budget every target's stack is sized for.
+STACK_BOUND=${STACK_BOUND:-16384}
+stack_peak=$(sed -n 's/^stack .*total_used=\([0-9]*\).*/\1/p' "$log")
+echo "peak stack of the M4F image: ${stack_peak:-?} bytes (bound $STACK_BOUND)"
+[ -n "$stack_peak" ] && [ "$stack_peak" -le "$STACK_BOUND" ] || {
+  echo "FAIL: stack peak above the bound (or not reported: $log)" >&2
+  exit 1
+}
 BOUND_16_FRAME_RECEIVE=${BOUND_16_FRAME_RECEIVE:-784000}
 sec=$(grep '^secoc ' "$log" || true)
 [ -n "$sec" ] || { echo "FAIL: no authentication measurement in $log" >&2; exit 1; }

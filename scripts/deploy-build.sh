@@ -169,8 +169,8 @@ main() {
       if [ -n "$machine" ]; then
         echo "stack, one tick  ${stack_tick:-?} bytes  (deepest Controller::step, painted and scanned)"
         echo "stack, golden    ${stack_golden:-?} bytes  (whole golden run: main + replay + ticks)"
-        echo "stack, setup     ${stack_setup:-?} bytes  (boot: the controller built by value, once)"
-        echo "stack, peak      ${stack_total:-?} bytes  (highest of setup, golden run, timing sweep)"
+        echo "stack, setup     ${stack_setup:-?} bytes  (boot: the node built in place in its static, once)"
+        echo "stack, peak      ${stack_total:-?} bytes  (highest of setup, golden run, timing sweep, authentication cost)"
         echo "golden (QEMU $machine)  ${golden:-no result: see qemu.log}"
       else
         echo "stack            not measured here (no QEMU run of this board): same code and CPU as $( [ "$(cpu_of "$board")" = cortex-m4 ] && echo mps2-an386 || echo mps2-an500 ), whose figures apply"

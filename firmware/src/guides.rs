@@ -277,38 +277,80 @@ impl GuideTable {
         r
     }
 
+    /// Whether `samples` would make a valid guide ([`GuideTable::from_samples`] would
+    /// succeed), without building it: a node validates an upload before it rebuilds the slot
+    /// in place ([`crate::Controller::load_guide`]), so a rejected upload leaves the guide in
+    /// use untouched. Only the outcome is that of `from_samples`; which error is reported
+    /// first may differ (consecutive knots are checked as they arrive).
+    ///
+    /// # Errors
+    /// A [`GuideError`] exactly when `from_samples` gives one.
+    pub fn check<I>(samples: I) -> Result<(), GuideError>
+    where
+        I: IntoIterator<Item = GuideSample>,
+    {
+        let mut first: Option<f32> = None;
+        let mut prev: Option<Knot> = None;
+        let mut n = 0usize;
+        for (index, g) in samples.into_iter().enumerate() {
+            let k = Self::knot(index, &g, prev.as_ref())?;
+            if let Some(p) = &prev
+                && !representable(p, &k)
+            {
+                return Err(GuideError::Unrepresentable { index: index - 1 });
+            }
+            n += 1;
+            if n > GUIDE_CAPACITY {
+                return Err(GuideError::TooLarge);
+            }
+            first.get_or_insert(k.s);
+            prev = Some(k);
+        }
+        if n < 2 {
+            return Err(GuideError::TooFewSamples);
+        }
+        match (first, prev) {
+            (Some(a), Some(b)) if b.s > a => Ok(()),
+            _ => Err(GuideError::ZeroLength),
+        }
+    }
+
+    /// Sample `index` validated as a knot after `prev`: the per-sample checks of a table.
+    fn knot(index: usize, g: &GuideSample, prev: Option<&Knot>) -> Result<Knot, GuideError> {
+        let finite = g.s.is_finite()
+            && g.mean
+                .iter()
+                .chain(&g.dmean)
+                .chain(&g.cov_upper)
+                .all(|x| x.is_finite());
+        if !finite {
+            return Err(GuideError::NonFinite { index });
+        }
+        if !(0.0..=1.0).contains(&g.s) {
+            return Err(GuideError::PhaseOutOfRange { index });
+        }
+        if prev.is_some_and(|k| g.s < k.s) {
+            return Err(GuideError::PhaseDecreasing { index });
+        }
+        let cov = unpack3::<f32>(&g.cov_upper);
+        if cov.cholesky().is_none() {
+            return Err(GuideError::NotSpd { index });
+        }
+        Ok(Knot {
+            s: g.s,
+            mean: Vector3::from(g.mean),
+            dmean: Vector3::from(g.dmean),
+            cov,
+        })
+    }
+
     fn fill<I>(knots: &mut Vec<Knot, GUIDE_CAPACITY>, samples: I) -> Result<(), GuideError>
     where
         I: IntoIterator<Item = GuideSample>,
     {
         for (index, g) in samples.into_iter().enumerate() {
-            let finite = g.s.is_finite()
-                && g.mean
-                    .iter()
-                    .chain(&g.dmean)
-                    .chain(&g.cov_upper)
-                    .all(|x| x.is_finite());
-            if !finite {
-                return Err(GuideError::NonFinite { index });
-            }
-            if !(0.0..=1.0).contains(&g.s) {
-                return Err(GuideError::PhaseOutOfRange { index });
-            }
-            if knots.last().is_some_and(|k| g.s < k.s) {
-                return Err(GuideError::PhaseDecreasing { index });
-            }
-            let cov = unpack3::<f32>(&g.cov_upper);
-            if cov.cholesky().is_none() {
-                return Err(GuideError::NotSpd { index });
-            }
-            knots
-                .push(Knot {
-                    s: g.s,
-                    mean: Vector3::from(g.mean),
-                    dmean: Vector3::from(g.dmean),
-                    cov,
-                })
-                .map_err(|_| GuideError::TooLarge)?;
+            let k = Self::knot(index, &g, knots.last())?;
+            knots.push(k).map_err(|_| GuideError::TooLarge)?;
         }
         if knots.len() < 2 {
             return Err(GuideError::TooFewSamples);
@@ -898,6 +940,55 @@ mod tests {
         b.clear();
         assert_eq!(b.loaded_mask(), 0);
         assert_eq!(b.gain(), 0.0);
+    }
+
+    /// `check` accepts exactly what `from_samples` accepts: valid rails of every length and
+    /// each way a table can be wrong, singly and mixed (a seeded generator of corruptions).
+    #[test]
+    fn check_agrees_with_from_samples() {
+        let mut x = 0x2545_f491_u32;
+        let mut next = move || {
+            x ^= x << 13;
+            x ^= x >> 17;
+            x ^= x << 5;
+            x
+        };
+        let mut seen_ok = 0;
+        let mut seen_err = 0;
+        for case in 0..4000u32 {
+            let n = 1 + (next() % 70) as usize;
+            let mut r = rail(n.min(GUIDE_CAPACITY + 2), (next() % 7) as f32 * 1e-3);
+            for _ in 0..(case % 3) {
+                let i = next() as usize % r.len();
+                match next() % 10 {
+                    0 => r[i].mean[1] = f32::NAN,
+                    1 => r[i].s = 1.5,
+                    2 => r[i].s = -0.1,
+                    3 if i > 0 => r[i].s = r[i - 1].s - 1e-3,
+                    4 if i > 0 => r[i].s = r[i - 1].s,
+                    5 => r[i].cov_upper[0] = -1.0,
+                    6 => {
+                        r[i].mean[2] = -1.3e38;
+                        r[i].dmean[2] = -1.0e38;
+                    }
+                    7 => r[i].cov_upper = [3e38, 0.0, 0.0, 3e38, 0.0, 3e38],
+                    8 if i > 0 => r[i].s = r[i - 1].s + f32::from_bits(1),
+                    _ => r.iter_mut().for_each(|g| g.s = 0.5),
+                }
+            }
+            let want = GuideTable::from_samples(1, &r).is_ok();
+            assert_eq!(
+                GuideTable::check(r.iter().copied()).is_ok(),
+                want,
+                "case {case}: {r:?}"
+            );
+            if want {
+                seen_ok += 1;
+            } else {
+                seen_err += 1;
+            }
+        }
+        assert!(seen_ok > 500 && seen_err > 500, "{seen_ok} / {seen_err}");
     }
 
     #[test]

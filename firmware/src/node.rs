@@ -1159,8 +1159,13 @@ fn commit_guide(
             .map(|_| ())
             .map_err(|_| NackReason::InvalidKind);
     }
-    let t = GuideTable::from_samples(version, samples).map_err(|_| NackReason::DecodeFailed)?;
+    // Validated first, then rebuilt in its slot: a rejected table leaves the guide in use
+    // untouched, and no 4 KB table passes through the stack.
+    GuideTable::check(samples.iter().copied()).map_err(|_| NackReason::DecodeFailed)?;
     controller
-        .set_guide(index, t)
-        .map_err(|_| NackReason::InvalidKind)
+        .load_guide(index, version, samples.iter().copied())
+        .map_err(|e| match e {
+            crate::guides::GuideLoadError::Index(_) => NackReason::InvalidKind,
+            crate::guides::GuideLoadError::Table(_) => NackReason::DecodeFailed,
+        })
 }

@@ -221,13 +221,47 @@ impl Scenario {
     /// clamped to [`MAX_EXPERTS`], `variant` taken modulo [`ALL_VARIANTS`]. `None` only if the
     /// built-in configuration were rejected (it is valid).
     pub fn new(controller: &mut Controller, experts: usize, variant: usize) -> Option<Self> {
+        let mut s = Self::empty(variant);
+        s.fill(controller, experts)?;
+        Some(s)
+    }
+
+    /// [`Scenario::new`] built in `slot` (the 3.8 KB camera frame is not passed through the
+    /// stack: a target keeps its scenario in a static, and its stack peak stays small).
+    pub fn place<'a>(
+        slot: &'a mut core::mem::MaybeUninit<Self>,
+        controller: &mut Controller,
+        experts: usize,
+        variant: usize,
+    ) -> Option<&'a mut Self> {
+        let s = slot.write(Self::empty(variant));
+        s.fill(controller, experts)?;
+        Some(s)
+    }
+
+    /// The scenario of `variant` with no camera frame yet.
+    #[inline(always)]
+    fn empty(variant: usize) -> Self {
         let kind = variant % ALL_VARIANTS;
         let guides = kind >= VARIANTS;
-        let comanipulation = kind == COMANIPULATION_VARIANT;
-        let variant = if guides { GUIDE_BASE } else { kind };
+        Self {
+            frame: Vec::new(),
+            variant: if guides { GUIDE_BASE } else { kind },
+            guides,
+            comanipulation: kind == COMANIPULATION_VARIANT,
+            origin: Vector3::zeros(),
+        }
+    }
+
+    /// Configures `controller` for this scenario and builds its camera frame in place.
+    fn fill(&mut self, controller: &mut Controller, experts: usize) -> Option<()> {
+        let (variant, guides, comanipulation) = (self.variant, self.guides, self.comanipulation);
         let n = experts.min(MAX_EXPERTS);
         let model = ArmModel::<f32>::lwr4();
         let x_ee = model.fk(&remote_joints(variant, 0).q);
+        self.origin = x_ee.position;
+        self.frame.clear();
+        let frame = &mut self.frame;
         let mut rng = Rng(0x9e37_79b9 ^ (variant as u32 * 7919 + n as u32));
 
         // Expected target: inside the init expert's dead zone for even variants, 20 cm
@@ -297,7 +331,6 @@ impl Scenario {
         // In place; a rejected table (impossible for these samples) leaves none installed.
         let _ = controller.load_table(1, samples);
 
-        let mut frame = Vec::new();
         let _ = frame.push(VisionInput::Clear);
         for m in 0..n {
             let (dp, rot) = match variant % 3 {
@@ -352,13 +385,7 @@ impl Scenario {
                 cov_upper: pack6(&expert_cov(&mut rng)),
             });
         }
-        Some(Self {
-            frame,
-            variant,
-            guides,
-            comanipulation,
-            origin: x_ee.position,
-        })
+        Some(())
     }
 
     /// Controller time of tick `k` (µs).

@@ -5,21 +5,19 @@
  * 16 KiB at 0x2001_C000 (one contiguous 128 KiB), CCM data RAM 64 KiB at 0x1000_0000
  * (CPU data bus only: no DMA, no instruction fetch).
  *
- * Statics (.data/.bss: the 30 KB controller, the semihosting buffers) live in CCM, the
- * stack gets the whole 128 KiB SRAM: the golden image's construction of controller,
- * configuration and 64-sample table passes 20–30 KB values by value, so its stack peak
- * (docs/deploy.md) needs more than CCM offers. A flight build without the golden scenario
- * would put DMA buffers in SRAM instead. */
+ * Statics (.data/.bss: the ≈ 98 KB node with its controller, built in place) in SRAM, the
+ * stack in CCM: the stack peaks below 16 KB (docs/deploy.md, painted under QEMU on the
+ * mps2-an386 image of the same code), and CCM is CPU-only, which suits a stack. */
 MEMORY
 {
   FLASH : ORIGIN = 0x08000000, LENGTH = 1024K - 128K
   /* The key (firmware/cortex-m/src/key.rs): sector 11, an erase sector of its own. */
   KEY   : ORIGIN = 0x080E0000, LENGTH = 128K
-  RAM   : ORIGIN = 0x10000000, LENGTH = 64K
-  SRAM  : ORIGIN = 0x20000000, LENGTH = 128K
+  CCM   : ORIGIN = 0x10000000, LENGTH = 64K
+  RAM   : ORIGIN = 0x20000000, LENGTH = 128K
 }
-_stack_start = ORIGIN(SRAM) + LENGTH(SRAM);
-_stack_end = ORIGIN(SRAM);
+_stack_start = ORIGIN(CCM) + LENGTH(CCM);
+_stack_end = ORIGIN(CCM);
 
 /* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
  * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */

@@ -5,19 +5,19 @@
  * ITCM-RAM 64 KiB at 0x0000_0000, AXI SRAM 512 KiB at 0x2400_0000 (D1 domain, enabled at
  * reset); and the DS12110 datasheet, "Memory map".
  *
- * Statics (the controller) in DTCM; the stack at the top of AXI SRAM, because the golden
- * image's set-up passes 20–30 KB values by value and peaks above what DTCM has left
- * (docs/deploy.md: the tick itself needs ~10 KB and would fit DTCM). */
+ * Statics (the ≈ 98 KB node with its controller, built in place) in AXI SRAM, the stack in
+ * DTCM (zero wait state): it peaks below 16 KB (docs/deploy.md). The board firmware
+ * (firmware/nucleo-h743) has its own memory.x; this one is the benchmark image's. */
 MEMORY
 {
   FLASH : ORIGIN = 0x08000000, LENGTH = 2048K - 128K
   /* The key (firmware/cortex-m/src/key.rs): bank 2 sector 7, an erase sector of its own. */
   KEY   : ORIGIN = 0x081E0000, LENGTH = 128K
-  RAM   : ORIGIN = 0x20000000, LENGTH = 128K
-  AXISRAM : ORIGIN = 0x24000000, LENGTH = 512K
+  DTCM  : ORIGIN = 0x20000000, LENGTH = 128K
+  RAM   : ORIGIN = 0x24000000, LENGTH = 512K
 }
-_stack_start = ORIGIN(AXISRAM) + LENGTH(AXISRAM);
-_stack_end = ORIGIN(AXISRAM);
+_stack_start = ORIGIN(DTCM) + LENGTH(DTCM);
+_stack_end = ORIGIN(DTCM);
 
 /* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
  * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */

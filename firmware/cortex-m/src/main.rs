@@ -296,12 +296,12 @@ mod image {
             key,
             node.freshness().boot,
         );
-        let Some(scenario) = crate::secoc_cost::prepare(node) else {
+        let Some(scenario) = crate::secoc_cost::prepare(node, scenario_slot()) else {
             hprintln!("secoc setup failed");
             return;
         };
         let mut timed = |f: &mut dyn FnMut()| counts(f).0.saturating_sub(empty);
-        let c = crate::secoc_cost::run(node, bench, &scenario, key, &mut timed);
+        let c = crate::secoc_cost::run(node, bench, scenario, key, &mut timed);
         hprintln!(
             "secoc key=provisioned check={:#06x} n=16 frames={} receive_frame_counts={} receive_noframe_counts={} tick_frame_counts={} decode_verified_counts={} decode_unverified_counts={} accepted={} rejected={}",
             key.check(),
@@ -316,13 +316,24 @@ mod image {
         );
     }
 
+    /// The scenario of the sweep and of the authentication cost, in static memory (its
+    /// camera frame is 3.8 KB): built in place by `Scenario::place`, one at a time.
+    static mut SCENARIO: MaybeUninit<Scenario> = MaybeUninit::uninit();
+
+    /// The scenario slot. Each caller is done with the previous scenario before it asks for
+    /// the slot again (the image is single-threaded and nothing keeps a scenario).
+    fn scenario_slot() -> &'static mut MaybeUninit<Scenario> {
+        // SAFETY: see above: no two borrows of the slot are alive at once.
+        unsafe { &mut *(&raw mut SCENARIO) }
+    }
+
     /// The timing sweep: one line per scenario.
     #[inline(never)]
     fn sweep_run(ctl: &mut Controller, empty: u32) {
         for &n in &EXPERT_COUNTS {
             // The teleoperation variants, then `guides` and `comanipulation`.
             for v in 0..sweep::ALL_VARIANTS {
-                let Some(s) = Scenario::new(ctl, n, v) else {
+                let Some(s) = Scenario::place(scenario_slot(), ctl, n, v) else {
                     hprintln!("sweep n={} v={} setup failed", n, sweep::label(v));
                     continue;
                 };
@@ -405,7 +416,7 @@ mod image {
         syst.clear_current();
         syst.enable_interrupt();
         for v in 0..sweep::VARIANTS {
-            if let Some(s) = Scenario::new(ctl, 16, v) {
+            if let Some(s) = Scenario::place(scenario_slot(), ctl, 16, v) {
                 s.run(ctl, |c, now, i, frame| {
                     // SAFETY: a plain flag, read by the SysTick handler only.
                     unsafe { core::ptr::write_volatile(&raw mut IN_TICK, 1 + u32::from(frame)) };

@@ -62,6 +62,7 @@ mod image {
     use shared::frame::{Frame, MAX_FD_LEN};
     use shared::kinematics::ArmModel;
     use shared::wire::cov::unpack6;
+    use shared::wire::messages::CostUnit;
     use shared::wire::table::{
         self, GUIDE_CAPACITY, GuideSample, RECEIVER_CAPACITY, TrajectorySample,
     };
@@ -116,7 +117,7 @@ mod image {
     struct NodeMailbox {
         /// Bit 0: restart (a new node); 1: `tick`; 2: `set_bus_health(health)`;
         /// 3: `note_tx_error`; 4: `note_overrun`; 5: `shutdown`; 6: `configure(config)`;
-        /// 7: `idle`; 8: `announce`.
+        /// 7: `idle`; 8: `announce`; 9: `record_tick_cost(tick_cost, tick_budget)`.
         flags: u32,
         status_divider: u32,
         boot: u32,
@@ -126,6 +127,8 @@ mod image {
         n_frames: u32,
         frames: [RawFrame; FRAMES_PER_ITERATION],
         config: Config,
+        tick_cost: u32,
+        tick_budget: u32,
     }
 
     static mut MAILBOX: MaybeUninit<Mailbox> = MaybeUninit::uninit();
@@ -159,26 +162,29 @@ mod image {
         fn __vf_tick_can_panic() -> !;
     }
 
+    /// The node (≈ 98 KB with its controller), built in place ([`Node::place`]) like the
+    /// targets build theirs; the controller part drives the node's own controller.
+    static mut NODE: MaybeUninit<Node> = MaybeUninit::uninit();
+    /// The decoders' output buffers (the node has its own).
+    static mut TRAJECTORY: table::TrajectoryTable = table::TrajectoryTable::new();
+    /// See [`TRAJECTORY`].
+    static mut GUIDE: table::GuideTable = table::GuideTable::new();
+
     #[entry]
     fn main() -> ! {
-        let model = ArmModel::<f32>::lwr4();
-        let Ok(mut c) = Controller::new(Config::default(), model, model) else {
-            loop {
-                core::hint::spin_loop();
-            }
+        // SAFETY: main is the only code that touches these statics, and it takes each once.
+        let (slot, trajectory, guide) = unsafe {
+            (
+                &mut *(&raw mut NODE),
+                &mut *(&raw mut TRAJECTORY),
+                &mut *(&raw mut GUIDE),
+            )
         };
-        // The node (about 98 KB) lives in this frame, not in a static: as a static it would
-        // overflow the STM32F405 layout's 64 KiB of static RAM and fail the link for a reason
-        // that is not a panic. The image is linked, never run (with the temporaries of the
-        // by-value constructors and tables this frame is about 350 KB, more than any STM32
-        // stack here).
-        let mut node = None;
-        // The decoders' output buffers (the node has its own).
-        let mut trajectory = table::TrajectoryTable::new();
-        let mut guide = table::GuideTable::new();
+        let mut placed = false;
         loop {
-            drive_controller(&mut c, &mut trajectory, &mut guide);
-            drive_node(&mut node);
+            if let Some(node) = drive_node(slot, &mut placed) {
+                drive_controller(node.controller_mut(), trajectory, guide);
+            }
         }
     }
 
@@ -288,29 +294,29 @@ mod image {
     /// target) is one change in this function: read the new input from `NodeMailbox` and
     /// pass it.
     #[inline(always)]
-    fn drive_node(node: &mut Option<Node>) {
+    fn drive_node<'a>(slot: &'a mut MaybeUninit<Node>, placed: &mut bool) -> Option<&'a mut Node> {
         let mb = addr_of!(NODE_MAILBOX).cast::<NodeMailbox>();
         let outputs = addr_of_mut!(NODE_OUT).cast::<Outputs>();
         let sent = addr_of_mut!(NODE_FRAME).cast::<Frame>();
         let event = addr_of_mut!(NODE_EVENT).cast::<Event>();
         // SAFETY (all field projections): `mb` points to a live static of type NodeMailbox.
         let flags = vread(unsafe { addr_of!((*mb).flags) });
-        if node.is_none() || flags & 1 != 0 {
-            // Boot or restart: the node as a target builds it, around an unconfigured
-            // controller.
+        if !*placed || flags & 1 != 0 {
+            // Boot or restart: the node as a target builds it, in place, around an
+            // unconfigured controller.
             let model = ArmModel::<f32>::lwr4();
-            if let Ok(c) = Controller::new(Config::default(), model, model) {
-                let divider = vread(unsafe { addr_of!((*mb).status_divider) });
-                let boot = vread(unsafe { addr_of!((*mb).boot) });
-                // The key as the real firmware reads it: from the key region (any bytes,
-                // none provisioned included).
-                let key = crate::key::provisioned();
-                *node = Some(Node::with_boot(c, divider, boot, key.as_ref()));
-            }
+            let divider = vread(unsafe { addr_of!((*mb).status_divider) });
+            let boot = vread(unsafe { addr_of!((*mb).boot) });
+            // The key as the real firmware reads it: from the key region (any bytes,
+            // none provisioned included).
+            let key = crate::key::provisioned();
+            *placed = Node::place(slot, model, model, divider, boot, key.as_ref()).is_ok();
         }
-        let Some(node) = node.as_mut() else {
-            return;
-        };
+        if !*placed {
+            return None;
+        }
+        // SAFETY: `placed` is set only after `Node::place` initialised the slot.
+        let node = unsafe { slot.assume_init_mut() };
         let now_us = vread(unsafe { addr_of!((*mb).now_us) });
         let mut send = |f: &Frame| vwrite(sent, *f);
         let n = (vread(unsafe { addr_of!((*mb).n_frames) }) as usize).min(FRAMES_PER_ITERATION);
@@ -364,6 +370,12 @@ mod image {
         if flags & 32 != 0 {
             node.shutdown(now_us, &mut send);
         }
+        if flags & 512 != 0 {
+            let cost = vread(unsafe { addr_of!((*mb).tick_cost) });
+            let budget = vread(unsafe { addr_of!((*mb).tick_budget) });
+            node.record_tick_cost(cost, budget, CostUnit::Cycles);
+        }
+        Some(node)
     }
 
     #[cfg(not(feature = "nopanic-diagnose"))]

@@ -119,7 +119,7 @@ impl Bench {
 }
 
 /// Runs the measurement on `node` (built around a controller configured by
-/// `Scenario::new(…, 16, 0)`), timing with `counts`.
+/// `Scenario::place(…, 16, 0)`), timing with `counts`.
 pub fn run(
     node: &mut Node,
     bench: &mut Bench,
@@ -182,9 +182,12 @@ pub fn run(
 
 /// Configures `node` (the image's one node, built with a key) for the 16-expert scenario of
 /// the sweep: its controller as the sweep sets it up, then marked configured.
-pub fn prepare(node: &mut Node) -> Option<Scenario> {
-    let s = Scenario::new(node.controller_mut(), 16, 0)?;
+pub fn prepare<'a>(
+    node: &mut Node,
+    slot: &'a mut core::mem::MaybeUninit<Scenario>,
+) -> Option<&'a Scenario> {
+    let s = Scenario::place(slot, node.controller_mut(), 16, 0)?;
     let cfg = *node.controller().config();
     node.configure(cfg).ok()?;
-    Some(s)
+    Some(&*s)
 }
