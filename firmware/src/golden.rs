@@ -290,10 +290,16 @@ fn load_guide(c: &mut Controller, rest: &mut &[u8]) -> Result<(), GoldenError> {
     let g: GuideUpload = take(rest)?;
     let mut items = Items::<GuideSample>::new(rest, g.samples);
     let r = c.load_guide(usize::from(g.slot), g.version, &mut items);
-    if !items.complete() {
+    // As for the table rows in `configure`.
+    if items.failed {
         return Err(GoldenError::Decode);
     }
-    r.map_err(|_| GoldenError::BadGuide)
+    r.map_err(|_| GoldenError::BadGuide)?;
+    if items.complete() {
+        Ok(())
+    } else {
+        Err(GoldenError::Decode)
+    }
 }
 
 /// Decodes a segment header from the front of `rest` and configures `c` as it says: its
@@ -319,10 +325,15 @@ pub fn configure(c: &mut Controller, rest: &mut &[u8]) -> Result<u32, GoldenErro
             1,
             (&mut items).map(|r| (r.t, r.mean, unpack6(&r.cov_upper))),
         );
-        if !items.complete() {
+        // A row that did not decode, else a table the controller rejected (it stops reading
+        // at the first bad row), else every row read.
+        if items.failed {
             return Err(GoldenError::Decode);
         }
         r.map_err(|_| GoldenError::BadTable)?;
+        if !items.complete() {
+            return Err(GoldenError::Decode);
+        }
     }
     for _ in 0..seg.guides {
         load_guide(c, rest)?;

@@ -160,6 +160,23 @@ fn the_comanipulation_segment_has_no_input_device() {
 }
 
 #[test]
+fn a_malformed_blob_is_an_error() {
+    use golden::GoldenError;
+    assert_eq!(
+        golden::replay(&INPUTS[..INPUTS.len() - 1]),
+        Err(GoldenError::Decode)
+    );
+    let mut longer = INPUTS.to_vec();
+    longer.push(0);
+    assert_eq!(golden::replay(&longer), Err(GoldenError::TrailingBytes));
+    // The format version follows the 4 magic bytes (a one-byte varint for 3).
+    let mut old = INPUTS.to_vec();
+    assert_eq!(old[4], 3);
+    old[4] = 2;
+    assert_eq!(golden::replay(&old), Err(GoldenError::BadHeader));
+}
+
+#[test]
 fn a_flipped_bit_changes_the_hash() {
     let mut h1 = golden::Fnv1a::default();
     let mut h2 = golden::Fnv1a::default();
