@@ -48,6 +48,7 @@ use firmware_nucleo_h743::{
 };
 use shared::frame::Frame;
 use shared::kinematics::ArmModel;
+use shared::wire::messages::CostUnit;
 use shared::wire::secoc::{KEY_LEN, Key};
 
 bind_interrupts!(struct Irqs {
@@ -340,13 +341,21 @@ async fn tick_task(node: &'static mut Node, mut wdg: IndependentWatchdog<'static
         }
         // After the receives, before the tick that acts on it.
         node.set_bus_health(bus_health());
+        let c1 = DWT::cycle_count();
         node.tick(now_us, &mut |o: &Frame| enqueue(o, &mut refused));
+        let c2 = DWT::cycle_count();
         for _ in 0..refused {
             node.note_tx_error();
         }
-        let cycles = cost::elapsed(c0, DWT::cycle_count());
-        // Until Node::record_tick_cost lands on main, the board keeps the figures itself.
-        costs.record(cycles, clocks::BUDGET_CYCLES);
+        // The node's LoopTiming (on the wire): the cost of Node::tick, as vf-firmware and the
+        // QEMU images report it. The board's own histogram (the defmt log): the whole
+        // period's work, receives (MAC verification) included.
+        node.record_tick_cost(
+            cost::elapsed(c1, c2),
+            clocks::BUDGET_CYCLES,
+            CostUnit::Cycles,
+        );
+        costs.record(cost::elapsed(c0, c2), clocks::BUDGET_CYCLES);
         let outcome = sched.finish(Instant::now().as_micros());
         if !outcome.in_time {
             node.note_overrun();
@@ -363,7 +372,7 @@ async fn tick_task(node: &'static mut Node, mut wdg: IndependentWatchdog<'static
         ticks += 1;
         if ticks.is_multiple_of(10_000) {
             info!(
-                "ticks={} cycles max={} over_budget={} bins={} misses={} rx_dropped={} rx_invalid={} bus_errors={} tx_displaced={} safe_reasons={:#x}",
+                "ticks={} period cycles max={} over_budget={} bins={} misses={} rx_dropped={} rx_invalid={} bus_errors={} tx_displaced={} safe_reasons={:#x}",
                 ticks,
                 costs.max,
                 costs.over_budget,
