@@ -75,7 +75,9 @@ unsafe fn UART5() {
 
 /// Received frames waiting for the next tick (64: more than a camera frame's share of one
 /// period at 5 Mbit/s).
-static RX: Channel<CriticalSectionRawMutex, Frame, 64> = Channel::new();
+static RX: Channel<CriticalSectionRawMutex, Frame, RX_CAPACITY> = Channel::new();
+/// The receive queue's length.
+const RX_CAPACITY: usize = 64;
 /// Torque commands waiting for the transmit queue (served first).
 static TX_TORQUE: Channel<CriticalSectionRawMutex, Frame, 4> = Channel::new();
 /// Every other frame the node sends.
@@ -336,7 +338,10 @@ async fn tick_task(node: &'static mut Node, mut wdg: IndependentWatchdog<'static
         let now_us = Instant::now().as_micros();
         let c0 = DWT::cycle_count();
         let mut refused = 0u32;
-        while let Ok(f) = RX.try_receive() {
+        // What is queued now, at most one queue's worth: frames that keep arriving while
+        // these are verified wait for the next period instead of starving the tick.
+        for _ in 0..RX_CAPACITY {
+            let Ok(f) = RX.try_receive() else { break };
             node.receive(&f, now_us, &mut |o: &Frame| enqueue(o, &mut refused));
         }
         // After the receives, before the tick that acts on it.
