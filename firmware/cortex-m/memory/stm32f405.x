@@ -16,8 +16,18 @@ MEMORY
   CCM   : ORIGIN = 0x10000000, LENGTH = 64K
   RAM   : ORIGIN = 0x20000000, LENGTH = 128K
 }
+/* Uninitialised statics a build puts in CCM (`.ccmdata`: vf-nopanic's mailboxes, which its
+ * node and buffers leave no room for in SRAM); the stack takes the rest of CCM above them. */
+SECTIONS
+{
+  .ccmdata (NOLOAD) : ALIGN(8)
+  {
+    *(.ccmdata .ccmdata.*);
+    . = ALIGN(8);
+  } > CCM
+} INSERT AFTER .uninit;
 _stack_start = ORIGIN(CCM) + LENGTH(CCM);
-_stack_end = ORIGIN(CCM);
+_stack_end = ADDR(.ccmdata) + SIZEOF(.ccmdata);
 
 /* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
  * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */

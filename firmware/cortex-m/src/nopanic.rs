@@ -131,7 +131,11 @@ mod image {
         tick_budget: u32,
     }
 
+    // The mailboxes (≈ 24 KB, never written by the program) go to CCM on the STM32F405, whose
+    // 128 KiB of SRAM the node and the buffers below fill (memory/stm32f405.x).
+    #[cfg_attr(feature = "stm32f405", unsafe(link_section = ".ccmdata"))]
     static mut MAILBOX: MaybeUninit<Mailbox> = MaybeUninit::uninit();
+    #[cfg_attr(feature = "stm32f405", unsafe(link_section = ".ccmdata"))]
     static mut NODE_MAILBOX: MaybeUninit<NodeMailbox> = MaybeUninit::uninit();
     static mut OUT: MaybeUninit<Outputs> = MaybeUninit::uninit();
     static mut NODE_OUT: MaybeUninit<Outputs> = MaybeUninit::uninit();
