@@ -12,6 +12,7 @@
 //! | [`codec`] | message ⇄ frames: single frames, fragmentation, the [`codec::Reassembler`] |
 //! | [`cov`] | covariances as row-major upper triangles (6×6 and 3×3) |
 //! | [`table`] | trajectory and guide tables: sample types and their byte encoding |
+//! | [`serial`] | CAN frames over a byte stream (COBS + CRC-32C packets): the processor-in-the-loop UART link |
 //! | [`secoc`] | authenticated frames (AUTOSAR SecOC style): AES-128-CMAC, freshness, signer and verifier |
 //! | [`budget`] | CAN FD frame bit times and the per-bus load of the deployment (bus A, bus B) and of the lockstep simulation |
 //!
@@ -47,6 +48,7 @@ pub mod ids;
 pub mod layout;
 pub mod messages;
 pub mod secoc;
+pub mod serial;
 pub mod table;
 
 pub use checksum::{crc16, crc32c, crc32c_digest, e2e_crc16};
