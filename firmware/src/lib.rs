@@ -16,6 +16,7 @@
 //! | [`envelope`] | the compiled safety ceilings no configuration can lift | — |
 //! | [`tank`] | the fixtures' energy tank (passivity) | — |
 //! | [`node`] | the controller as a CAN node: wire messages ⇄ ticks, uploads, status | — |
+//! | [`lockstep`] | the lockstep gate: which SYNC and joint states release a tick | — |
 //! | [`hal`] | the seams to hardware: CAN bus and clock | — |
 //!
 //! Behind the feature `workloads` (off by default; the Cortex-M image, the tests, examples and
@@ -47,6 +48,7 @@ pub mod envelope;
 pub mod golden;
 pub mod guides;
 pub mod hal;
+pub mod lockstep;
 pub mod node;
 pub mod safety;
 #[cfg(feature = "workloads")]

@@ -40,6 +40,7 @@ use std::time::Duration;
 
 use anyhow::{Context, bail};
 use clap::{Parser, ValueEnum};
+use firmware::lockstep::Lockstep;
 use firmware::node::{Event, Node};
 use firmware::{Config, Controller};
 use shared::bus::{BusHealth, CanBus};
@@ -504,17 +505,16 @@ fn run() -> anyhow::Result<()> {
 
 /// Lockstep: tick k runs when SYNC k and both joint states of k are in (or when SYNC k+1
 /// arrives first: the tick then runs with what it has, and the controller's watchdog sees
-/// the missing arm).
+/// the missing arm) — the gate [`Lockstep`] of the firmware core decides, the same one the
+/// PIL image `vf-pil` uses.
 fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String> {
     let idle_ns = (a.idle_timeout * 1e9) as u64;
     let mut last_rx = rt::now_ns();
     let mut last_health = 0u64;
-    let mut pending: Option<(u32, u64)> = None;
-    let mut ready: Option<u32> = None;
-    let mut sim_now = 0u64;
+    let mut gate = Lockstep::new();
     loop {
         if stop.load(Ordering::Relaxed) {
-            drain(lp, sim_now);
+            drain(lp, gate.now_us());
             return Ok("signal".into());
         }
         // The health once per millisecond of wall time: ticks come as fast as the simulator
@@ -530,27 +530,9 @@ fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
         match lp.bus.recv() {
             Ok(Some(f)) => {
                 last_rx = rt::now_ns();
-                match lp.receive(&f, sim_now) {
-                    Event::Sync { tick, time_us } => {
-                        if let Some((_, t)) = pending.take() {
-                            lp.tick(t);
-                        }
-                        sim_now = time_us;
-                        if ready == Some(tick) {
-                            ready = None;
-                            lp.tick(time_us);
-                        } else {
-                            pending = Some((tick, time_us));
-                        }
-                    }
-                    Event::StatesComplete { tick } => match pending {
-                        Some((k, t)) if k == tick => {
-                            pending = None;
-                            lp.tick(t);
-                        }
-                        _ => ready = Some(tick),
-                    },
-                    Event::None => {}
+                let ev = lp.receive(&f, gate.now_us());
+                for t in gate.on_event(ev) {
+                    lp.tick(t);
                 }
             }
             Ok(None) => {
