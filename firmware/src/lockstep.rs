@@ -24,16 +24,25 @@ pub struct Lockstep {
     now_us: u64,
 }
 
+/// One tick to run: the SYNC's tick number and time.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Release {
+    /// The simulator's tick (of its SYNC).
+    pub tick: u32,
+    /// The SYNC's time (µs): the tick's clock.
+    pub time_us: u64,
+}
+
 /// The ticks an event releases, in order (at most two: the previous SYNC's tick, which never
-/// got its states, and this one), each as its time in µs.
+/// got its states, and this one).
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub struct Ticks {
-    first: Option<u64>,
-    second: Option<u64>,
+    first: Option<Release>,
+    second: Option<Release>,
 }
 
 impl Ticks {
-    fn push(&mut self, t: u64) {
+    fn push(&mut self, t: Release) {
         if self.first.is_none() {
             self.first = Some(t);
         } else {
@@ -53,9 +62,9 @@ impl Ticks {
 }
 
 impl Iterator for Ticks {
-    type Item = u64;
+    type Item = Release;
 
-    fn next(&mut self) -> Option<u64> {
+    fn next(&mut self) -> Option<Release> {
         match self.first.take() {
             Some(t) => {
                 self.first = self.second.take();
@@ -93,13 +102,16 @@ impl Lockstep {
         match ev {
             Event::Sync { tick, time_us } => {
                 // The previous SYNC never got both states: its tick runs now, before this one.
-                if let Some((_, t)) = self.pending.take() {
-                    run.push(t);
+                if let Some((k, t)) = self.pending.take() {
+                    run.push(Release {
+                        tick: k,
+                        time_us: t,
+                    });
                 }
                 self.now_us = time_us;
                 if self.ready == Some(tick) {
                     self.ready = None;
-                    run.push(time_us);
+                    run.push(Release { tick, time_us });
                 } else {
                     self.pending = Some((tick, time_us));
                 }
@@ -107,7 +119,10 @@ impl Lockstep {
             Event::StatesComplete { tick } => match self.pending {
                 Some((k, t)) if k == tick => {
                     self.pending = None;
-                    run.push(t);
+                    run.push(Release {
+                        tick: k,
+                        time_us: t,
+                    });
                 }
                 _ => self.ready = Some(tick),
             },
@@ -135,7 +150,12 @@ mod tests {
     }
 
     fn run(g: &mut Lockstep, ev: Event) -> Vec<u64> {
-        g.on_event(ev).collect()
+        g.on_event(ev)
+            .map(|r| {
+                assert_eq!(u64::from(r.tick) * 1000, r.time_us, "the SYNC's own number");
+                r.time_us
+            })
+            .collect()
     }
 
     #[test]
@@ -162,7 +182,7 @@ mod tests {
         assert_eq!(run(&mut g, states(3)), []);
         assert_eq!(run(&mut g, sync(3)), [2000, 3000]);
         let t = Lockstep {
-            pending: Some((1, 5)),
+            pending: Some((1, 1000)),
             ready: Some(2),
             now_us: 0,
         }

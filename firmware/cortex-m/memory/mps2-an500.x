@@ -5,7 +5,11 @@
  * and Arm Application Note AN500 (MPS2 Cortex-M7 FPGA image), "Memory map". */
 MEMORY
 {
-  FLASH : ORIGIN = 0x00000000, LENGTH = 4M - 4K
+  FLASH : ORIGIN = 0x00000000, LENGTH = 4M - 8K
+  /* The boot counter (firmware/cortex-m/src/pil.rs): one 32-bit word the host writes on every
+   * start (QEMU `-device loader,addr=<__vf_boot>,data=<n>,data-len=4`), so each start of the
+   * PIL image announces a new boot value. Nothing is linked here. */
+  BOOT  : ORIGIN = 0x003FE000, LENGTH = 4K
   /* The key (firmware/cortex-m/src/key.rs): the last 4 KiB of the code memory. */
   KEY   : ORIGIN = 0x003FF000, LENGTH = 4K
   RAM   : ORIGIN = 0x20000000, LENGTH = 4M
@@ -14,3 +18,4 @@ MEMORY
 /* The key's address (firmware/cortex-m/src/key.rs reads it there): no section is linked into
  * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */
 __vf_key = ORIGIN(KEY);
+__vf_boot = ORIGIN(BOOT);

@@ -532,7 +532,7 @@ fn lockstep(lp: &mut Loop, a: &Args, stop: &AtomicBool) -> anyhow::Result<String
                 last_rx = rt::now_ns();
                 let ev = lp.receive(&f, gate.now_us());
                 for t in gate.on_event(ev) {
-                    lp.tick(t);
+                    lp.tick(t.time_us);
                 }
             }
             Ok(None) => {

@@ -25,6 +25,7 @@ pub mod any;
 pub mod candump;
 pub mod harness;
 pub mod keyfile;
+pub mod serial_bridge;
 pub mod socketcan;
 pub mod timing;
 pub mod userspace;

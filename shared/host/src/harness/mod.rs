@@ -5,6 +5,7 @@
 //! |---|---|
 //! | [`peer`] | [`Peer`]: a bus endpoint that speaks the protocol (encoder, reassembler, counters, candump log) |
 //! | [`process`] | [`FirmwareProcess`]: `vf-firmware` as a child with typed arguments, SIGTERM-then-kill, exit status |
+//! | [`qemu`] | [`QemuFirmware`]: the PIL image `vf-pil` under QEMU with its serial bridge to the bus, its timing summary |
 //! | [`upload`] | [`upload()`]: a table or configuration upload with one timeout and resend policy |
 //!
 //! The typed timing report that `vf-firmware` writes and its readers parse is
@@ -12,6 +13,7 @@
 
 pub mod peer;
 pub mod process;
+pub mod qemu;
 pub mod upload;
 
 pub use peer::{AuthSetupError, KeyMismatch, LogTo, Peer, PeerError, Polling, RecvTimeout};
@@ -32,4 +34,5 @@ pub fn fresh_key(
     crate::keyfile::write(&path, &key)?;
     Ok((key, KeyArg::File(path)))
 }
+pub use qemu::{PilReport, QemuArgs, QemuError, QemuFirmware};
 pub use upload::{UploadError, UploadPolicy, UploadStats, encode_config, upload};
