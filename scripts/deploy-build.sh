@@ -13,6 +13,10 @@
 #                                 the stack (cortex-m-rt `paint-stack`) and scanning it after
 #                                 the golden run
 #   qemu.log                      the image's semihosting output (QEMU boards)
+#   vf-pil.elf                    (QEMU boards) the processor-in-the-loop image: the node on the
+#                                 board's UART0, driven by host-sim's SYNC through the serial
+#                                 bridge (`host-sim run --firmware-target qemu:<board>`,
+#                                 docs/pil.md); built, not run, here
 #   vf-nopanic.elf                the link-time no-panic check: its link fails if a panic
 #                                 path survives in the code that takes untrusted input
 #                                 (Controller::step, the upload decoders and table builders,
@@ -69,14 +73,23 @@ rustflags_of() {
   esac
 }
 
+# The images a board gets: the PIL image only where QEMU runs it (the MPS2 UART0 and BOOT word).
+bins_of() {
+  case "$1" in
+    mps2-an386 | mps2-an500) echo "--bin vf-golden --bin vf-pil" ;;
+    *) echo "--bin vf-golden" ;;
+  esac
+}
+
 # cargo build for one board; prints the target dir.
 build_board() {
   local board=$1 cpu tdir
   cpu=$(cpu_of "$board")
   tdir="$root/target/${cpu/cortex-/c}"
+  # shellcheck disable=SC2046
   CARGO_TARGET_DIR="$tdir" \
   CARGO_TARGET_THUMBV7EM_NONE_EABIHF_RUSTFLAGS="$(rustflags_of "$board")" \
-    cargo build -q -p firmware-cortex-m --bin vf-golden --target "$TRIPLE" --profile "$PROFILE" \
+    cargo build -q -p firmware-cortex-m $(bins_of "$board") --target "$TRIPLE" --profile "$PROFILE" \
       --no-default-features --features "$board" >&2
   echo "$tdir/$TRIPLE/$PROFILE"
 }
@@ -111,6 +124,9 @@ main() {
     arm-none-eabi-objcopy -O binary "$elf" "$out/vf-golden.bin"
     arm-none-eabi-objcopy -O ihex "$elf" "$out/vf-golden.hex"
     arm-none-eabi-size -A "$elf" >"$out/sections.txt"
+    if [ -f "$dir/vf-pil" ] && [[ "$(bins_of "$board")" == *vf-pil* ]]; then
+      cp "$dir/vf-pil" "$out/vf-pil.elf"
+    fi
     local vt tx ro da bs un flash ram
     vt=$(section "$out/sections.txt" .vector_table)
     tx=$(section "$out/sections.txt" .text)

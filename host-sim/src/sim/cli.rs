@@ -32,6 +32,16 @@ pub struct RunArgs {
     /// firmware's `--key`).
     #[arg(long)]
     pub connect: bool,
+    /// Which firmware the run starts: `process` (`vf-firmware`, the default) or the PIL image
+    /// `vf-pil` under QEMU on a board, `qemu:mps2-an386` (Cortex-M4F) or `qemu:mps2-an500`
+    /// (Cortex-M7), its CAN frames bridged over the emulated UART (`docs/pil.md`). The PIL
+    /// target writes `pil-timing.json` (instructions per tick) beside `report.json`.
+    #[arg(long, value_name = "TARGET", default_value = "process", value_parser = firmware_target, conflicts_with = "connect")]
+    pub firmware_target: FirmwareTarget,
+    /// With `--firmware-target qemu:…`: the image (default
+    /// `target/deploy/<board>/vf-pil.elf`, built by `scripts/deploy-build.sh <board>`).
+    #[arg(long, value_name = "PATH")]
+    pub pil_elf: Option<PathBuf>,
     /// The AES key file shared with the firmware (32 hex digits, mode 600). Default: a fresh
     /// key per run, handed to the firmware the run starts.
     #[arg(long, value_name = "FILE")]
@@ -123,6 +133,30 @@ fn control_rate(s: &str) -> Result<f64, String> {
     }
 }
 
+/// `--firmware-target`.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FirmwareTarget {
+    /// `vf-firmware`, a Linux process.
+    Process,
+    /// The PIL image on this QEMU board.
+    Qemu(String),
+}
+
+fn firmware_target(s: &str) -> Result<FirmwareTarget, String> {
+    match s {
+        "process" => Ok(FirmwareTarget::Process),
+        _ => match s.strip_prefix("qemu:") {
+            Some(b) if shared_host::harness::qemu::BOARDS.contains(&b) => {
+                Ok(FirmwareTarget::Qemu(b.into()))
+            }
+            _ => Err(format!(
+                "{s:?} is not a firmware target: `process` or `qemu:<board>` with a board of {:?}",
+                shared_host::harness::qemu::BOARDS
+            )),
+        },
+    }
+}
+
 /// A duration in (0, 3600] s.
 fn positive_seconds(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
@@ -204,14 +238,31 @@ impl RunArgs {
     /// # Errors
     /// A firmware path that cannot be derived.
     pub(crate) fn options(self) -> anyhow::Result<RunOptions> {
-        let firmware = if self.connect {
-            FirmwareLaunch::Connect
-        } else {
-            FirmwareLaunch::Spawn(match self.firmware {
+        let firmware = match (&self.firmware_target, self.connect) {
+            (_, true) => FirmwareLaunch::Connect,
+            (FirmwareTarget::Qemu(board), false) => {
+                if self.firmware.is_some() {
+                    anyhow::bail!(
+                        "--firmware is the vf-firmware binary; the PIL image is --pil-elf"
+                    );
+                }
+                let elf = self.pil_elf.clone().unwrap_or_else(|| {
+                    shared_host::harness::qemu::default_elf(
+                        &std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join(".."),
+                        board,
+                    )
+                });
+                FirmwareLaunch::Qemu {
+                    board: board.clone(),
+                    elf,
+                }
+            }
+            (FirmwareTarget::Process, false) => FirmwareLaunch::Spawn(match self.firmware {
                 Some(p) => p,
                 None => options::default_firmware_path()?,
-            })
+            }),
         };
+        let slow_link = matches!(firmware, FirmwareLaunch::Qemu { .. });
         let bus = match self.can {
             Some(i) => BusSpec::SocketCan(i),
             None => BusSpec::Userspace(self.bus.unwrap_or_else(|| {
@@ -230,7 +281,7 @@ impl RunArgs {
             ),
             (None, false) => RunKey::Generate,
         };
-        Ok(RunOptions {
+        let mut opts = RunOptions {
             firmware,
             key,
             bus,
@@ -262,7 +313,11 @@ impl RunArgs {
                 FirmwareTcp::Tool => FirmwareFrames::sim_tools(),
             },
             ..RunOptions::default()
-        })
+        };
+        if slow_link {
+            opts.for_slow_link();
+        }
+        Ok(opts)
     }
 }
 
@@ -307,6 +362,22 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn firmware_targets_parse_and_bad_ones_say_what_is_allowed() {
+        assert_eq!(firmware_target("process"), Ok(FirmwareTarget::Process));
+        assert_eq!(
+            firmware_target("qemu:mps2-an386"),
+            Ok(FirmwareTarget::Qemu("mps2-an386".into()))
+        );
+        assert_eq!(
+            firmware_target("qemu:mps2-an500"),
+            Ok(FirmwareTarget::Qemu("mps2-an500".into()))
+        );
+        let e = firmware_target("qemu:stm32f405").expect_err("no PIL image there");
+        assert!(e.contains("mps2-an386"), "{e}");
+        assert!(firmware_target("linux").is_err());
+    }
 
     #[test]
     fn rates_outside_the_firmware_envelope_are_refused_with_the_reason() {

@@ -52,7 +52,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use nalgebra::Vector3;
 use shared::wire::NodeRole;
 use shared::wire::messages::{Message, NodeState, Status, Sync, TableKind, tick16, unwrap_tick16};
-use shared_host::harness::{FirmwareArgs, FirmwareProcess, Output, UploadPolicy, upload};
+use shared_host::harness::process::Stopped;
+use shared_host::harness::{FirmwareArgs, FirmwareProcess, Output, QemuArgs, QemuFirmware, upload};
+use shared_host::timing::{TimingError, TimingReport};
 
 use super::arm_node::ArmNode;
 use super::link::{Link, RoleFrames};
@@ -263,10 +265,41 @@ pub(crate) struct Ran {
     pub(crate) feedback: Feedback,
 }
 
-fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<FirmwareProcess>> {
-    let FirmwareLaunch::Spawn(path) = &opts.firmware else {
-        return Ok(None);
-    };
+/// The firmware a trial started: `vf-firmware`, or the PIL image under QEMU.
+enum Started {
+    Process(FirmwareProcess),
+    Qemu(Box<QemuFirmware>),
+}
+
+/// How long QEMU may take, after the end marker, to command the safe state, sort and print
+/// its timing summary and exit.
+const QEMU_STOP_GRACE: Duration = Duration::from_secs(60);
+
+impl Started {
+    fn exited(&mut self) -> Option<std::process::ExitStatus> {
+        match self {
+            Started::Process(p) => p.exited(),
+            Started::Qemu(q) => q.exited(),
+        }
+    }
+
+    fn stop(&mut self) -> Stopped {
+        match self {
+            Started::Process(p) => p.stop(shared_host::harness::process::STOP_GRACE),
+            Started::Qemu(q) => q.stop(QEMU_STOP_GRACE),
+        }
+    }
+
+    /// `vf-firmware`'s timing report (the PIL image writes its own, `pil-timing.json`).
+    fn timing(&self) -> Option<Result<TimingReport, TimingError>> {
+        match self {
+            Started::Process(p) => p.timing(),
+            Started::Qemu(_) => None,
+        }
+    }
+}
+
+fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Started>> {
     let out = &opts.out;
     let tag = if id.index == 0 {
         String::new()
@@ -278,6 +311,21 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Firmw
         .as_ref()
         .map(|a| a.arg.clone())
         .context("the run's key is not resolved")?;
+    let path = match &opts.firmware {
+        FirmwareLaunch::Connect => return Ok(None),
+        FirmwareLaunch::Spawn(p) => p,
+        FirmwareLaunch::Qemu { board, elf } => {
+            let mut a = QemuArgs::new(
+                board,
+                elf.clone(),
+                opts.bus.clone(),
+                key,
+                out.join(format!("firmware{tag}.out")),
+            );
+            a.timing_out = Some(out.join(format!("pil-timing{tag}.json")));
+            return Ok(Some(Started::Qemu(Box::new(QemuFirmware::spawn(&a)?))));
+        }
+    };
     let mut args = FirmwareArgs::new(opts.bus.clone(), opts.mode, key);
     args.rate_hz = opts.rate_hz;
     args.timing_out = Some(out.join(format!("timing{tag}.json")));
@@ -289,7 +337,9 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Firmw
         args.trace = Some(out.join("trace.csv"));
     }
     let output = Output::File(out.join(format!("firmware{tag}.out")));
-    Ok(Some(FirmwareProcess::spawn(path, &args, &output)?))
+    Ok(Some(Started::Process(FirmwareProcess::spawn(
+        path, &args, &output,
+    )?)))
 }
 
 /// Uploads every table of `uploads` as `version`, in order, each acknowledged before the next.
@@ -297,11 +347,17 @@ fn upload_all(
     link: &mut Link,
     uploads: &[(TableKind, Vec<u8>)],
     version: u16,
-    stop: &std::sync::atomic::AtomicBool,
+    opts: &RunOptions,
 ) -> anyhow::Result<()> {
-    let policy = UploadPolicy::default();
     for (kind, bytes) in uploads {
-        upload(link.peer(), *kind, version, bytes, &policy, stop)?;
+        upload(
+            link.peer(),
+            *kind,
+            version,
+            bytes,
+            &opts.upload_policy,
+            &opts.stop,
+        )?;
     }
     Ok(())
 }
@@ -324,6 +380,50 @@ struct Inbox<'a, S> {
     scenario: &'a mut S,
     /// Torque commands passed over: not for the tick being waited for.
     other_tick: u64,
+    /// Every torque command the arms took, in order.
+    torque: TorqueHash,
+}
+
+/// FNV-1a (64 bit) over every `TorqueCommand` the arms took, in the order they took them:
+/// its fixed layout's bytes (`shared::wire::layout`, without the CRC, which they determine)
+/// — the same value for two runs whose arms received the same commands, whatever the
+/// firmware target (`vf-firmware`, the PIL image).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(crate) struct TorqueHash {
+    hash: u64,
+    count: u64,
+}
+
+impl Default for TorqueHash {
+    fn default() -> Self {
+        Self {
+            hash: 0xcbf2_9ce4_8422_2325,
+            count: 0,
+        }
+    }
+}
+
+impl TorqueHash {
+    fn bytes(&mut self, b: &[u8]) {
+        for &x in b {
+            self.hash ^= u64::from(x);
+            self.hash = self.hash.wrapping_mul(0x0000_0100_0000_01b3);
+        }
+    }
+
+    pub(crate) fn add(&mut self, c: &shared::wire::messages::TorqueCommand) {
+        self.bytes(&c.tick.to_le_bytes());
+        self.bytes(&[c.arm.index(), c.flags]);
+        for t in c.tau {
+            self.bytes(&t.to_bits().to_le_bytes());
+        }
+        self.count += 1;
+    }
+
+    /// `0x…` (16 hex digits).
+    pub(crate) fn hex(&self) -> String {
+        format!("{:#018x}", self.hash)
+    }
 }
 
 impl<S: Scenario> Inbox<'_, S> {
@@ -332,6 +432,7 @@ impl<S: Scenario> Inbox<'_, S> {
             if matches!(accept, Accept::Tick(t) if t != c.tick) {
                 self.other_tick += 1;
             } else {
+                self.torque.add(c);
                 for a in self.arms.iter_mut() {
                     a.receive(m);
                 }
@@ -381,7 +482,7 @@ pub(crate) fn run_trial<S: Scenario>(
     link.peer()
         .resync(opts.peer_timeout)
         .context("starting a freshness epoch with the firmware")?;
-    upload_all(link, uploads, id.version(), &stop)?;
+    upload_all(link, uploads, id.version(), opts)?;
     let mut watch = FirmwareWatch::default();
     watch.uploaded();
 
@@ -413,6 +514,7 @@ pub(crate) fn run_trial<S: Scenario>(
         watch: &mut watch,
         scenario,
         other_tick: 0,
+        torque: TorqueHash::default(),
     };
 
     for k in 1..=max_ticks {
@@ -420,7 +522,7 @@ pub(crate) fn run_trial<S: Scenario>(
             aborted = Some("interrupted (SIGINT/SIGTERM)".into());
             break;
         }
-        if let Some(s) = fw.as_mut().and_then(FirmwareProcess::exited) {
+        if let Some(s) = fw.as_mut().and_then(Started::exited) {
             aborted = Some(format!("firmware exited during the trial: {s}"));
             break;
         }
@@ -437,7 +539,7 @@ pub(crate) fn run_trial<S: Scenario>(
                     inbox.take(&m, accept);
                 }
             }
-            match upload_all(link, uploads, id.version(), &stop) {
+            match upload_all(link, uploads, id.version(), opts) {
                 Ok(()) => inbox.watch.reuploaded(),
                 Err(e) => {
                     aborted = Some(format!(
@@ -497,7 +599,7 @@ pub(crate) fn run_trial<S: Scenario>(
                         .min(Duration::from_millis(100));
                     if let Some(m) = link.recv(wait)? {
                         inbox.take(&m, accept);
-                    } else if let Some(s) = fw.as_mut().and_then(FirmwareProcess::exited) {
+                    } else if let Some(s) = fw.as_mut().and_then(Started::exited) {
                         aborted = Some(format!("firmware exited: {s}"));
                         break;
                     }
@@ -579,14 +681,13 @@ pub(crate) fn run_trial<S: Scenario>(
     }
     bar.finish_and_clear();
     let other_tick = inbox.other_tick;
+    let torque = inbox.torque;
 
     let firmware_exit = match fw.as_mut() {
-        Some(f) => f
-            .stop(shared_host::harness::process::STOP_GRACE)
-            .to_string(),
+        Some(f) => f.stop().to_string(),
         None => "not started by the simulator (--connect)".into(),
     };
-    let timing = fw.as_ref().and_then(FirmwareProcess::timing);
+    let timing = fw.as_ref().and_then(Started::timing);
     let (timing, timing_error) = match timing {
         Some(Ok(t)) => (Some(t), None),
         Some(Err(e)) => (None, Some(e.to_string())),
@@ -610,6 +711,8 @@ pub(crate) fn run_trial<S: Scenario>(
             reuploads: watch.reuploads,
             tick_resends: resends,
             commands_other_tick: other_tick,
+            torque_hash: torque.hex(),
+            torque_commands: torque.count,
             firmware_statuses: watch.statuses,
             status_telemetry_pairs: watch.pairs,
             unconfigured_ticks: watch.unconfigured_ticks,

@@ -20,6 +20,14 @@ pub(crate) enum FirmwareLaunch {
     Spawn(PathBuf),
     /// One is already running on the bus.
     Connect,
+    /// The PIL image `vf-pil` on this QEMU board (`mps2-an386`, `mps2-an500`), one QEMU per
+    /// trial, bridged to the bus over its UART (`docs/pil.md`).
+    Qemu {
+        /// The QEMU machine.
+        board: String,
+        /// The image.
+        elf: PathBuf,
+    },
 }
 
 /// The key that authenticates the simulator's commands (`docs/security.md`).
@@ -126,6 +134,8 @@ pub(crate) struct RunOptions {
     pub artifacts: bool,
     /// The firmware's end-effector frames.
     pub firmware_frames: FirmwareFrames,
+    /// How the trial's uploads wait for acknowledgements and resend.
+    pub upload_policy: shared_host::harness::UploadPolicy,
 }
 
 impl Default for RunOptions {
@@ -159,11 +169,34 @@ impl Default for RunOptions {
             stop: Arc::new(AtomicBool::new(false)),
             artifacts: true,
             firmware_frames: FirmwareFrames::sim_tools(),
+            upload_policy: shared_host::harness::UploadPolicy::default(),
         }
     }
 }
 
 impl RunOptions {
+    /// Slows the engine's waits to a firmware behind a slow link: the PIL image's UART takes
+    /// about 10 kB/s (`docs/pil.md`), so a camera-frame tick's 3 kB take a quarter of a
+    /// second and an upload seconds. A resent tick would make the firmware run an extra tick
+    /// (engine docs) and change the trial, so the resend waits longer than any tick takes.
+    pub(crate) fn for_slow_link(&mut self) {
+        self.peer_timeout = self.peer_timeout.max(std::time::Duration::from_secs(60));
+        self.resend_after = self.resend_after.max(std::time::Duration::from_secs(30));
+        self.join_timeout = self.join_timeout.max(std::time::Duration::from_secs(60));
+        self.upload_policy.timeout = self
+            .upload_policy
+            .timeout
+            .max(std::time::Duration::from_secs(120));
+        self.upload_policy.resend = self
+            .upload_policy
+            .resend
+            .max(std::time::Duration::from_secs(20));
+        self.upload_policy.max_resend = self
+            .upload_policy
+            .max_resend
+            .max(std::time::Duration::from_secs(40));
+    }
+
     /// Resolves the run's key once (generating one where asked) and returns it.
     ///
     /// # Errors

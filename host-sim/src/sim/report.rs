@@ -59,6 +59,12 @@ pub struct LinkFigures {
     pub tick_resends: u64,
     /// Torque commands passed over in lockstep because they answered another tick.
     pub commands_other_tick: u64,
+    /// FNV-1a (64 bit) over every `TorqueCommand` the arms took, in order (tick, arm, flags,
+    /// torque bits): equal for two runs whose arms received the same commands, on any
+    /// firmware target (`--firmware-target`).
+    pub torque_hash: String,
+    /// Torque commands the arms took.
+    pub torque_commands: u64,
     /// Controller `Status` messages received.
     pub firmware_statuses: u64,
     /// Ticks whose `Status` and `Telemetry` both arrived (paired by their `tick`).

@@ -21,7 +21,6 @@ use std::time::{Duration, Instant};
 
 use serde::{Deserialize, Serialize};
 use shared::bus::CanBus;
-use shared::frame::Frame;
 use shared::wire::serial::{self, Control, Decoder, MAX_WIRE, Packet, SerialCounters};
 
 use crate::any::BusSpec;
@@ -310,6 +309,7 @@ fn run<S: Read + Write, B: CanBus>(
 mod tests {
     use super::*;
     use shared::bus::loopback::Hub;
+    use shared::frame::Frame;
 
     /// A stream: reads from `input` (then `WouldBlock`, or EOF once `closed`), writes into
     /// `output`.
