@@ -45,24 +45,9 @@ pub struct BridgeStats {
     /// The decoder's counters.
     #[serde(skip)]
     pub serial: SerialCounters,
-    /// Wall time the bridge ran (s).
+    /// Wall time the bridge ran (s). (The socket buffers what QEMU has not taken yet, so the
+    /// bridge cannot time the UART itself: `scripts/pil-uart-throughput.py` measures it.)
     pub wall_s: f64,
-    /// Longest time (s) the bridge waited to hand one packet to the UART (QEMU takes a byte
-    /// only when the guest has read the previous one).
-    pub max_write_s: f64,
-    /// Total time spent writing to the UART (s): bytes to the target / this = its throughput.
-    pub write_s: f64,
-}
-
-impl BridgeStats {
-    /// Bytes per second the UART took from the host while it was being written to.
-    pub fn to_target_throughput(&self) -> f64 {
-        if self.write_s > 0.0 {
-            self.to_target_bytes as f64 / self.write_s
-        } else {
-            0.0
-        }
-    }
 }
 
 /// The bridge's loop, one step at a time: `stream` is the UART, `bus` the bus.
@@ -111,12 +96,8 @@ impl<S: Read + Write, B: CanBus> Relay<S, B> {
     fn write_packet(&mut self, p: &Packet) -> io::Result<()> {
         let mut buf = [0u8; MAX_WIRE];
         let n = serial::encode(p, &mut buf);
-        let t = Instant::now();
         self.stream.write_all(buf.get(..n).unwrap_or(&[]))?;
         self.stream.flush()?;
-        let dt = t.elapsed().as_secs_f64();
-        self.stats.write_s += dt;
-        self.stats.max_write_s = self.stats.max_write_s.max(dt);
         self.stats.to_target_bytes += n as u64;
         Ok(())
     }

@@ -164,8 +164,8 @@ pub struct PilReport {
     pub stack_bytes: Option<u64>,
     /// The bridge's figures.
     pub bridge: BridgeStats,
-    /// Bytes per second to the target over the run (both directions' bytes over the wall
-    /// time; the link also idles while the simulator computes).
+    /// Bytes per second to the target, averaged over the bridge's wall time (QEMU's start and
+    /// the simulator's own computing included: a lower bound of the UART's throughput).
     pub to_target_bytes_per_s: f64,
     /// Whether the image printed its summary (`pil-done`).
     pub complete: bool,
