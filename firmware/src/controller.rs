@@ -29,11 +29,12 @@ use shared::kinematics::ArmModel;
 
 use crate::config::{Config, ConfigError};
 use crate::envelope::Envelope;
-use crate::guides::{BadGuideIndex, GuideLibrary, GuideTable, MAX_GUIDES};
+use crate::guides::{BadGuideIndex, GuideLibrary, GuideLoadError, GuideTable, MAX_GUIDES};
 use crate::safety;
 use crate::teleop::{self, ArmState};
 use crate::trajectory::{self, TrajectoryTable};
 use crate::vision::{self, ExpertError, ExpertSet, MAX_COMPONENTS};
+use shared::wire::table::GuideSample;
 
 /// One arm's joint measurement. serde: the golden scenario records it (postcard).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -353,7 +354,41 @@ impl Controller {
         input: ArmModel<f32>,
         env: Envelope,
     ) -> Result<Self, ConfigError> {
-        let mut c = Self {
+        let mut c = Self::blank(cfg, remote, input, env);
+        c.set_config(cfg)?;
+        Ok(c)
+    }
+
+    /// [`Controller::new`] built where it lives: a target keeps its controller (60 KB) in a
+    /// static, and a by-value constructor would pass it through the stack (twice, with the
+    /// `Result`). The fields are written straight into `slot`, then configured there.
+    ///
+    /// # Errors
+    /// As [`Controller::new`]; `slot` then holds an unconfigured controller the caller must
+    /// not use (it stays a `MaybeUninit` to them).
+    pub fn place(
+        slot: &mut core::mem::MaybeUninit<Self>,
+        cfg: Config,
+        remote: ArmModel<f32>,
+        input: ArmModel<f32>,
+    ) -> Result<&mut Self, ConfigError> {
+        let c = slot.write(Self::blank(cfg, remote, input, Envelope::COMPILED));
+        c.set_config(cfg)?;
+        Ok(c)
+    }
+
+    /// [`Controller::blank`] in the compiled envelope, for [`crate::node::Node::place`]: the
+    /// caller must call [`Controller::set_config`] before the first tick.
+    #[inline(always)]
+    pub(crate) fn blank_compiled(cfg: Config, remote: ArmModel<f32>, input: ArmModel<f32>) -> Self {
+        Self::blank(cfg, remote, input, Envelope::COMPILED)
+    }
+
+    /// The fields before [`Controller::set_config`]; inlined into [`Controller::place`] so
+    /// that the optimiser writes them into the slot instead of a temporary.
+    #[inline(always)]
+    fn blank(cfg: Config, remote: ArmModel<f32>, input: ArmModel<f32>, env: Envelope) -> Self {
+        Self {
             cfg,
             x_targ: Pose::identity(),
             reg: Pose::identity(),
@@ -373,9 +408,7 @@ impl Controller {
             dissipated: 0.0,
             plausible: [Plausible::default(); 2],
             env,
-        };
-        c.set_config(cfg)?;
-        Ok(c)
+        }
     }
 
     /// Two LWR4 models with the default configuration.
@@ -499,6 +532,31 @@ impl Controller {
     /// [`BadGuideIndex`] for `index ≥ MAX_GUIDES` (nothing changes).
     pub fn set_guide(&mut self, index: usize, table: GuideTable) -> Result<(), BadGuideIndex> {
         self.guides.set(index, table)
+    }
+
+    /// Builds and installs a guide in slot `index` in place ([`GuideLibrary::load`]): the
+    /// same result as `set_guide(index, GuideTable::from_samples(version, ..)?)` without
+    /// moving a 4 KB table through the stack. On a rejected table the slot is left empty.
+    ///
+    /// # Errors
+    /// [`GuideLoadError`]: a bad slot index (nothing changes) or a rejected table.
+    pub fn load_guide<I>(
+        &mut self,
+        index: usize,
+        version: u16,
+        samples: I,
+    ) -> Result<(), GuideLoadError>
+    where
+        I: IntoIterator<Item = GuideSample>,
+    {
+        self.guides.load(index, version, samples)
+    }
+
+    /// Empties the library of guides at once, without a fade ([`GuideLibrary::clear`]):
+    /// with [`Controller::reset`] and [`Controller::clear_table`], the state of a new
+    /// controller (a replay starting a new scenario on the same controller).
+    pub fn clear_guides(&mut self) {
+        self.guides.clear();
     }
 
     /// Removes the guide in slot `index`: its force fades out over `guide_fade`. Returns

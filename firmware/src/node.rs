@@ -41,7 +41,8 @@
 //!
 //! Each tick sends the two torque commands; every `status_divider` ticks a `Status` and a
 //! `Telemetry` frame, and a `GuideTelemetry` frame (per-guide weight and phase) while any
-//! guide slot is occupied.
+//! guide slot is occupied; every [`messages::LOOP_TIMING_EVERY`] ticks a `LoopTiming` frame
+//! (worst tick and histogram of the costs the target measured, [`Node::record_tick_cost`]).
 
 use heapless::Vec;
 use shared::frame::Frame;
@@ -60,6 +61,7 @@ use crate::guides::{GuideTable, MAX_GUIDES};
 use crate::trajectory::TrajectoryTable;
 use crate::vision::MAX_EXPERTS;
 use shared::bus::BusHealth;
+use shared::kinematics::ArmModel;
 use shared::wire::cov::unpack6;
 use shared::wire::messages::{safe_reasons, tick16, tick16_delta};
 
@@ -165,6 +167,29 @@ pub struct Node {
     heartbeat_lost: u8,
     upload_activity: u64,
     installed: [Option<Installed>; 2 + MAX_GUIDES],
+    timing: Option<TickTiming>,
+}
+
+/// What [`Node::record_tick_cost`] accumulates for [`messages::LoopTiming`].
+#[derive(Debug, Clone, Copy)]
+struct TickTiming {
+    unit: messages::CostUnit,
+    budget: u32,
+    last: u32,
+    max: u32,
+    max_tick: u32,
+    window_max: u32,
+    hist: [u8; messages::LOOP_TIMING_BUCKETS],
+}
+
+impl TickTiming {
+    /// The bucket of `cost`: its share of the budget in eighths, the last bucket open.
+    fn bucket(&self, cost: u32) -> usize {
+        let eighths = u64::from(cost) * 8 / u64::from(self.budget.max(1));
+        usize::try_from(eighths)
+            .unwrap_or(usize::MAX)
+            .min(messages::LOOP_TIMING_BUCKETS - 1)
+    }
 }
 
 impl Node {
@@ -184,6 +209,42 @@ impl Node {
         boot: u32,
         key: Option<&Key>,
     ) -> Self {
+        Self::around(controller, status_divider, boot, key)
+    }
+
+    /// [`Node::with_boot`] built where it lives, around a controller with the default
+    /// configuration for the arm models `remote` and `input`: a target keeps its node
+    /// (≈ 100 KB with the controller, the upload buffers and the staged experts) in a static,
+    /// and the by-value constructors would pass it through the stack. The node holds its safe
+    /// state until configured, as after [`Node::with_boot`].
+    ///
+    /// # Errors
+    /// [`crate::config::ConfigError`] if the default configuration does not fit the arm
+    /// models or the compiled envelope (never for the LWR4 models); `slot` must then not be
+    /// used.
+    pub fn place<'a>(
+        slot: &'a mut core::mem::MaybeUninit<Self>,
+        remote: ArmModel<f32>,
+        input: ArmModel<f32>,
+        status_divider: u32,
+        boot: u32,
+        key: Option<&Key>,
+    ) -> Result<&'a mut Self, crate::config::ConfigError> {
+        let cfg = crate::Config::default();
+        let node = slot.write(Self::around(
+            Controller::blank_compiled(cfg, remote, input),
+            status_divider,
+            boot,
+            key,
+        ));
+        node.controller.set_config(cfg)?;
+        Ok(node)
+    }
+
+    /// The fields around `controller`; inlined into [`Node::place`] so that the optimiser
+    /// writes them into the slot instead of a temporary.
+    #[inline(always)]
+    fn around(controller: Controller, status_divider: u32, boot: u32, key: Option<&Key>) -> Self {
         Self {
             controller,
             reasm: Reassembler::with_verifier(
@@ -223,6 +284,7 @@ impl Node {
             heartbeat_lost: 0,
             upload_activity: 0,
             installed: [None; 2 + MAX_GUIDES],
+            timing: None,
         }
     }
 
@@ -289,6 +351,13 @@ impl Node {
     /// The controller.
     pub fn controller(&self) -> &Controller {
         &self.controller
+    }
+
+    /// The controller, mutable: the timing and golden workloads (feature `workloads`) drive
+    /// the node's own controller, so a target needs one static of ≈ 100 KB, not two.
+    #[cfg(feature = "workloads")]
+    pub fn controller_mut(&mut self) -> &mut Controller {
+        &mut self.controller
     }
 
     /// The wire decoder's counters (frames accepted and every error kind).
@@ -401,6 +470,58 @@ impl Node {
         st.flags |= status_flags::SAFE_STATE;
         st.safe_reasons |= safe_reasons::SHUTDOWN;
         self.send(&Message::Status(st), out);
+    }
+
+    /// The cost of the tick that just ran, measured by the target (DWT cycles on a board,
+    /// instructions under QEMU, ns on Linux; `budget` is one control period in that unit).
+    /// The node keeps the worst tick and a histogram over the budget and reports them every
+    /// [`messages::LOOP_TIMING_EVERY`] ticks in a [`messages::LoopTiming`]; a target that
+    /// never calls this sends none. Call it after [`Node::tick`].
+    pub fn record_tick_cost(&mut self, cost: u32, budget: u32, unit: messages::CostUnit) {
+        let tick = self.tick;
+        let t = self.timing.get_or_insert(TickTiming {
+            unit,
+            budget,
+            last: 0,
+            max: 0,
+            max_tick: 0,
+            window_max: 0,
+            hist: [0; messages::LOOP_TIMING_BUCKETS],
+        });
+        t.unit = unit;
+        t.budget = budget;
+        t.last = cost;
+        if cost >= t.max {
+            t.max = cost;
+            t.max_tick = tick;
+        }
+        t.window_max = t.window_max.max(cost);
+        let b = t.bucket(cost);
+        if let Some(h) = t.hist.get_mut(b) {
+            *h = h.saturating_add(1);
+        }
+    }
+
+    /// The [`messages::LoopTiming`] due at this tick, if any (and starts the next window).
+    fn loop_timing(&mut self) -> Option<messages::LoopTiming> {
+        if !self.tick.is_multiple_of(messages::LOOP_TIMING_EVERY) {
+            return None;
+        }
+        let tick = self.tick;
+        let t = self.timing.as_mut()?;
+        let m = messages::LoopTiming {
+            tick,
+            unit: t.unit,
+            budget: t.budget,
+            last: t.last,
+            max: t.max,
+            max_tick: t.max_tick,
+            window_max: t.window_max,
+            hist: t.hist,
+        };
+        t.window_max = 0;
+        t.hist = [0; messages::LOOP_TIMING_BUCKETS];
+        Some(m)
     }
 
     /// Records a missed deadline (reported in status and telemetry).
@@ -711,15 +832,16 @@ impl Node {
         let result = match ack.kind {
             TableKind::Trajectory => {
                 self.samples.clear();
+                let rows = |s: &table::TrajectorySample| (s.t, s.mean, unpack6(&s.cov_upper));
+                // Validated first, then rebuilt where it lives: a rejected table leaves the
+                // one in use untouched, and no second table passes through the stack.
                 match table::decode_table(bytes, &mut self.samples) {
-                    Ok(()) => TrajectoryTable::from_samples(
-                        version,
-                        self.samples
-                            .iter()
-                            .map(|s| (s.t, s.mean, unpack6(&s.cov_upper))),
-                    )
-                    .map(|t| self.controller.set_table(t))
-                    .map_err(|_| NackReason::DecodeFailed),
+                    Ok(()) => TrajectoryTable::check(self.samples.iter().map(rows))
+                        .and_then(|()| {
+                            self.controller
+                                .load_table(version, self.samples.iter().map(rows))
+                        })
+                        .map_err(|_| NackReason::DecodeFailed),
                     Err(_) => Err(NackReason::DecodeFailed),
                 }
             }
@@ -842,6 +964,9 @@ impl Node {
             if let Some(g) = self.guide_telemetry(&outputs) {
                 self.send(&Message::GuideTelemetry(g), out);
             }
+        }
+        if let Some(t) = self.loop_timing() {
+            self.send(&Message::LoopTiming(t), out);
         }
         self.last = outputs;
         &self.last
