@@ -70,14 +70,15 @@ mod image {
     use cortex_m::peripheral::syst::SystClkSource;
     use cortex_m_rt::entry;
     use cortex_m_semihosting::{debug, hprint, hprintln};
+    use firmware::Mode;
     use firmware::controller::flags;
     use firmware::lockstep::Lockstep;
     use firmware::node::{ANNOUNCE_PERIOD_US, Node};
-    use firmware::{Config, Controller, Mode};
     use heapless::Vec;
     use shared::frame::Frame;
     use shared::kinematics::ArmModel;
     use shared::wire::ids::MessageKind;
+    use shared::wire::messages::CostUnit;
     use shared::wire::serial::{self, Control, Decoder, MAX_WIRE, Packet};
 
     const SYST_MASK: u32 = 0x00FF_FFFF;
@@ -91,6 +92,13 @@ mod image {
     /// Histogram bin widths (instructions).
     const TICK_BIN: u32 = 2_000;
     const RECEIVE_BIN: u32 = 50_000;
+    /// The budget of one 1 ms tick that the node's `LoopTiming` reports measure against, in
+    /// instructions: the deployment board's core clock × 1 ms, one instruction per cycle
+    /// (STM32F405 at 168 MHz for the Cortex-M4F, STM32H743 at 480 MHz for the Cortex-M7).
+    #[cfg(feature = "mps2-an386")]
+    const TICK_BUDGET_INSTRUCTIONS: u32 = 168_000;
+    #[cfg(not(feature = "mps2-an386"))]
+    const TICK_BUDGET_INSTRUCTIONS: u32 = 480_000;
 
     unsafe extern "C" {
         /// The boot counter word (memory.x `BOOT` region), written by the host per start.
@@ -292,14 +300,10 @@ mod image {
         boot: u32,
         key: Option<&shared::wire::secoc::Key>,
     ) -> Option<&'static mut Node> {
-        // As vf-firmware at its default --rate 1000: the period of the compiled default, the
-        // LWR4 models; the host uploads the trial's configuration.
-        let cfg = Config {
-            period: 1e-3,
-            ..Config::default()
-        };
-        let controller = Controller::new(cfg, ArmModel::lwr4(), ArmModel::lwr4()).ok()?;
-        Some(slot.write(Node::with_boot(controller, 10, boot, key)))
+        // As vf-firmware at its default --rate 1000: the compiled default configuration (1 ms
+        // period), the LWR4 models, status every 10 ticks; built in place (no 98 KB
+        // temporary on the stack). The host uploads the trial's configuration.
+        Node::place(slot, ArmModel::lwr4(), ArmModel::lwr4(), 10, boot, key).ok()
     }
 
     #[entry]
@@ -418,6 +422,12 @@ mod image {
                     node.tick(r.time_us, &mut out);
                 });
                 tx_frames += u64::from(flush(&mut q));
+                // The node reports it in its LoopTiming frames (not used by this summary).
+                node.record_tick_cost(
+                    u32::try_from(instr(u64::from(c), milli)).unwrap_or(u32::MAX),
+                    TICK_BUDGET_INSTRUCTIONS,
+                    CostUnit::Instructions,
+                );
                 last_now_us = r.time_us;
                 let o = node.last_outputs();
                 let w = Worst {
