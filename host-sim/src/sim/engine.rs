@@ -758,6 +758,41 @@ mod tests {
     }
 
     #[test]
+    fn the_torque_hash_covers_every_field_and_the_order() {
+        use shared::wire::Arm;
+        use shared::wire::messages::TorqueCommand;
+        let c = |tick, arm, t0: f32, flags| TorqueCommand {
+            arm,
+            tick,
+            tau: [t0, 0.0, 0.0, 0.0, 0.0, 0.0, -0.0],
+            flags,
+        };
+        let hash = |cs: &[TorqueCommand]| {
+            let mut h = TorqueHash::default();
+            for x in cs {
+                h.add(x);
+            }
+            (h.hex(), h.count)
+        };
+        let a = c(1, Arm::Remote, 0.5, 1);
+        let b = c(1, Arm::Input, 0.5, 1);
+        assert_eq!(hash(&[a, b]), hash(&[a, b]));
+        assert_eq!(hash(&[a, b]).1, 2);
+        assert_ne!(hash(&[a, b]), hash(&[b, a]), "order");
+        for other in [
+            c(2, Arm::Remote, 0.5, 1),
+            c(1, Arm::Remote, 0.25, 1),
+            c(1, Arm::Remote, 0.5, 2),
+        ] {
+            assert_ne!(hash(&[a]), hash(&[other]), "{other:?}");
+        }
+        let mut z = a;
+        z.tau[6] = 0.0;
+        assert_ne!(hash(&[a]), hash(&[z]), "the bits, not the value: -0 is not 0");
+        assert_eq!(TorqueHash::default().hex().len(), 18);
+    }
+
+    #[test]
     fn the_stall_bound_fits_the_period_and_the_envelope() {
         assert_eq!(stall_bound(1000.0), 5e-3);
         assert_eq!(stall_bound(250.0), 12e-3);
