@@ -788,7 +788,11 @@ mod tests {
         }
         let mut z = a;
         z.tau[6] = 0.0;
-        assert_ne!(hash(&[a]), hash(&[z]), "the bits, not the value: -0 is not 0");
+        assert_ne!(
+            hash(&[a]),
+            hash(&[z]),
+            "the bits, not the value: -0 is not 0"
+        );
         assert_eq!(TorqueHash::default().hex().len(), 18);
     }
 

@@ -344,6 +344,22 @@ impl QemuFirmware {
             .stdin(Stdio::null())
             .stdout(out)
             .stderr(err);
+        // The image never stops by itself: should this process die without its Drop (a
+        // SIGKILL), the kernel kills QEMU with it instead of leaving it spinning. (Tied to the
+        // spawning thread: the run's main thread, or a test's.)
+        {
+            use std::os::unix::process::CommandExt;
+            // SAFETY: prctl(2) is async-signal-safe and touches no memory of the parent; the
+            // closure runs in the child between fork and exec.
+            unsafe {
+                cmd.pre_exec(|| {
+                    if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                        return Err(io::Error::last_os_error());
+                    }
+                    Ok(())
+                });
+            }
+        }
         let child = cmd
             .spawn()
             .map_err(|e| QemuError::Start(format!("{}: {e}", args.qemu.display())))?;
