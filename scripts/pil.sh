@@ -11,8 +11,8 @@
 # Builds what it needs: host-sim and vf-firmware (profile vmtest, as the CI's VM steps), the
 # vf-pil image (profile deploy, the command of scripts/deploy-build.sh, into
 # target/deploy/<board>/vf-pil.elf). Output in target/pil/<board>/{process,qemu}/.
-# Runtime on this 2-core machine (load 6), warm builds: 99 s for 3 simulated seconds, ~70 s for 2 (the UART
-# link, ~10 kB/s, dominates: docs/pil.md).
+# Runtime on this 2-core machine, warm builds, 2 simulated seconds: 63 s at load 2 (of which the
+# PIL trial 28 s), 4 min 40 s at load 6 (88 s); the UART link, 10-20 kB/s, dominates (docs/pil.md).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
