@@ -8,7 +8,10 @@ wire) and the end marker, and times until the image's `pil-end` line, which it p
 after it has read every byte. The frames are unsigned, so the node drops them at once (the
 cost is the UART, not the node).
 
-    scripts/pil-uart-throughput.py target/deploy/mps2-an386/vf-pil.elf [N] [board]
+    scripts/pil-uart-throughput.py target/deploy/mps2-an386/vf-pil.elf [N] [board] [lanes]
+
+`lanes` (1-4, default 1): the host's bytes striped over UARTs 0..lanes-1, byte i on UART
+i mod lanes, as the bridge does (`shared_host::serial_bridge::Lanes`).
 """
 import os
 import socket
@@ -56,18 +59,25 @@ def main():
     elf = sys.argv[1]
     n = int(sys.argv[2]) if len(sys.argv) > 2 else 2000
     board = sys.argv[3] if len(sys.argv) > 3 else "mps2-an386"
+    lanes = int(sys.argv[4]) if len(sys.argv) > 4 else 1
     d = tempfile.mkdtemp(prefix="vf-pil-tp-")
-    path = os.path.join(d, "uart.sock")
-    ls = socket.socket(socket.AF_UNIX)
-    ls.bind(path)
-    ls.listen(1)
+    listeners, args = [], []
+    for k in range(lanes):
+        path = os.path.join(d, f"uart{k}.sock")
+        ls = socket.socket(socket.AF_UNIX)
+        ls.bind(path)
+        ls.listen(1)
+        listeners.append(ls)
+        args += ["-chardev", f"socket,id=u{k},path={path}", "-serial", f"chardev:u{k}"]
     q = subprocess.Popen(
         ["qemu-system-arm", "-M", board, "-nographic", "-monitor", "none",
          "-icount", "shift=0", "-semihosting-config", "enable=on,target=native",
-         "-kernel", elf, "-chardev", f"socket,id=u0,path={path}", "-serial", "chardev:u0",
-         "-device", "loader,addr=0x003FE000,data=1,data-len=4"],
+         "-kernel", elf, *args,
+         "-device", "loader,addr=0x003FE000,data=1,data-len=4",
+         "-device", f"loader,addr=0x003FE004,data={lanes},data-len=4"],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-    c, _ = ls.accept()
+    conns = [ls.accept()[0] for ls in listeners]
+    c = conns[0]
     threading.Thread(target=lambda: [None for _ in iter(lambda: c.recv(65536), b"")],
                      daemon=True).start()
     for line in q.stdout:
@@ -76,7 +86,8 @@ def main():
     frame = packet(2, 0x123, bytes(range(1, 65)))
     data = frame * n + packet(0x80, 1, b"")
     t0 = time.monotonic()
-    threading.Thread(target=lambda: c.sendall(data), daemon=True).start()
+    for k in range(lanes):
+        threading.Thread(target=conns[k].sendall, args=(data[k::lanes],), daemon=True).start()
     end = ""
     for line in q.stdout:
         if line.startswith("pil-end"):
@@ -85,7 +96,7 @@ def main():
     dt = time.monotonic() - t0
     q.wait(timeout=120)
     print(end)
-    print(f"{board}: {len(data)} bytes ({n} packets of {len(frame)} bytes) in {dt:.2f} s: "
+    print(f"{board}, {lanes} lane(s): {len(data)} bytes ({n} packets of {len(frame)} bytes) in {dt:.2f} s: "
           f"{len(data) / dt:.0f} B/s, {n / dt:.0f} frames/s")
 
 

@@ -8,7 +8,8 @@ MEMORY
   FLASH : ORIGIN = 0x00000000, LENGTH = 4M - 8K
   /* The boot counter (firmware/cortex-m/src/pil.rs): one 32-bit word the host writes on every
    * start (QEMU `-device loader,addr=<__vf_boot>,data=<n>,data-len=4`), so each start of the
-   * PIL image announces a new boot value. Nothing is linked here. */
+   * PIL image announces a new boot value; the word after it, the PIL link's receive lanes.
+   * Nothing is linked here. */
   BOOT  : ORIGIN = 0x003FE000, LENGTH = 4K
   /* The key (firmware/cortex-m/src/key.rs): the last 4 KiB of the code memory. */
   KEY   : ORIGIN = 0x003FF000, LENGTH = 4K
@@ -19,3 +20,4 @@ MEMORY
  * KEY, so a firmware image never carries, or overwrites, the key provisioned there. */
 __vf_key = ORIGIN(KEY);
 __vf_boot = ORIGIN(BOOT);
+__vf_lanes = ORIGIN(BOOT) + 4;

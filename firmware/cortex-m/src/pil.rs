@@ -4,7 +4,9 @@
 //! The same [`firmware::node::Node`] as `vf-firmware`, with the same lockstep gate
 //! ([`firmware::lockstep::Lockstep`]); its CAN frames cross the CMSDK APB UART0 of the MPS2
 //! board as COBS packets ([`shared::wire::serial`]), which QEMU connects to a host socket; a
-//! bridge in `shared-host` relays them to the bus (`shared_host::serial_bridge`).
+//! bridge in `shared-host` relays them to the bus (`shared_host::serial_bridge`). The host's
+//! bytes may be striped over UARTs 0–3 (receive lanes; QEMU takes one byte per UART at a
+//! time, so four lanes carry about twice as much as one).
 //!
 //! - **Receive**: UART bytes are polled into the serial decoder; each frame goes to
 //!   [`Node::receive`] at the lockstep clock (the time of the last SYNC), and the gate's
@@ -14,7 +16,9 @@
 //!   [`ANNOUNCE_PERIOD_US`] of the SysTick clock (so the simulator can sign its first SYNC).
 //! - **Key** from the `KEY` region (`key.rs`, provisioned by QEMU's loader), **boot counter**
 //!   from the 32-bit word at `__vf_boot` (the `BOOT` region of the memory map, written by the
-//!   host with `-device loader,addr=<__vf_boot>,data=<n>,data-len=4` on every start).
+//!   host with `-device loader,addr=<__vf_boot>,data=<n>,data-len=4` on every start); the
+//!   number of receive lanes from the word after it, `__vf_lanes`: the host stripes its bytes
+//!   over UARTs 0..lanes (0, nothing written: UART0 alone).
 //! - **Timing**: under `-icount shift=0` SysTick counts instructions (÷ 40 on mps2; calibrated
 //!   at boot like `vf-golden`). Every `Node::tick` and the `Node::receive` work before it are
 //!   measured and kept; when the host sends the end marker ([`Control::End`]) the node commands
@@ -103,53 +107,71 @@ mod image {
     unsafe extern "C" {
         /// The boot counter word (memory.x `BOOT` region), written by the host per start.
         static __vf_boot: u32;
+        /// The number of receive lanes (memory.x: the word after the boot counter).
+        static __vf_lanes: u32;
         static _stack_start: u32;
         static _stack_end: u32;
     }
 
-    /// The CMSDK APB UART0 of the MPS2 boards (QEMU hw/char/cmsdk-apb-uart.c; Arm DDI0479C):
-    /// DATA +0, STATE +4 (bit 0 TX full, bit 1 RX full), CTRL +8 (bit 0 TX enable, bit 1 RX
-    /// enable), BAUDDIV +0x10 (≥ 16). Polled; one byte each way at a time.
-    struct Uart;
+    /// The CMSDK APB UARTs of the MPS2 boards (QEMU hw/char/cmsdk-apb-uart.c and
+    /// hw/arm/mps2.c; Arm DDI0479C): DATA +0, STATE +4 (bit 0 TX full, bit 1 RX full), CTRL +8
+    /// (bit 0 TX enable, bit 1 RX enable), BAUDDIV +0x10 (≥ 16). Polled; one byte each way at
+    /// a time. The image transmits on UART0 only. It receives on the first `lanes` of UARTs
+    /// 0–3: byte `i` of the host's stream arrives on UART `i mod lanes` (QEMU hands each UART
+    /// one byte at a time, so more lanes carry more; `docs/pil.md`).
+    struct Uart {
+        lanes: usize,
+        next: usize,
+    }
 
+    /// Receive lanes at most: UARTs 0–3 (UART4, at 0x4000_9000, is not used).
+    const MAX_LANES: usize = 4;
+    const UARTS: [usize; MAX_LANES] = [0x4000_4000, 0x4000_5000, 0x4000_6000, 0x4000_7000];
     const UART0: usize = 0x4000_4000;
-    const DATA: usize = UART0;
-    const STATE: usize = UART0 + 0x4;
-    const CTRL: usize = UART0 + 0x8;
-    const BAUDDIV: usize = UART0 + 0x10;
+    const DATA: usize = 0;
+    const STATE: usize = 0x4;
+    const CTRL: usize = 0x8;
+    const BAUDDIV: usize = 0x10;
     const TX_FULL: u32 = 1 << 0;
     const RX_FULL: u32 = 1 << 1;
 
     impl Uart {
-        fn init() {
-            // SAFETY: the UART0 registers of the MPS2 memory map; nothing else uses them.
-            unsafe {
-                core::ptr::write_volatile(BAUDDIV as *mut u32, 16);
-                core::ptr::write_volatile(CTRL as *mut u32, 0b11);
+        /// Enables UART0 and the other receive lanes (`lanes` clamped to 1..=4).
+        fn init(lanes: u32) -> Self {
+            let lanes = (lanes as usize).clamp(1, MAX_LANES);
+            for &base in UARTS.iter().take(lanes) {
+                // SAFETY: the UART registers of the MPS2 memory map; nothing else uses them.
+                unsafe {
+                    core::ptr::write_volatile((base + BAUDDIV) as *mut u32, 16);
+                    core::ptr::write_volatile((base + CTRL) as *mut u32, 0b11);
+                }
             }
+            Self { lanes, next: 0 }
         }
 
         #[inline(always)]
-        fn state() -> u32 {
+        fn state(base: usize) -> u32 {
             // SAFETY: as in `init`; reading STATE has no side effect.
-            unsafe { core::ptr::read_volatile(STATE as *const u32) }
+            unsafe { core::ptr::read_volatile((base + STATE) as *const u32) }
         }
 
-        /// The received byte, if one is waiting.
+        /// The next byte of the host's stream, if its lane has it.
         #[inline(always)]
-        fn read() -> Option<u8> {
-            if Self::state() & RX_FULL == 0 {
+        fn read(&mut self) -> Option<u8> {
+            let base = UARTS.get(self.next).copied().unwrap_or(UART0);
+            if Self::state(base) & RX_FULL == 0 {
                 return None;
             }
+            self.next = (self.next + 1) % self.lanes;
             // SAFETY: as in `init`; reading DATA takes the byte and clears RX full.
-            Some(unsafe { core::ptr::read_volatile(DATA as *const u32) } as u8)
+            Some(unsafe { core::ptr::read_volatile((base + DATA) as *const u32) } as u8)
         }
 
         fn write(bytes: &[u8]) {
             for &b in bytes {
-                while Self::state() & TX_FULL != 0 {}
+                while Self::state(UART0) & TX_FULL != 0 {}
                 // SAFETY: as in `init`.
-                unsafe { core::ptr::write_volatile(DATA as *mut u32, u32::from(b)) };
+                unsafe { core::ptr::write_volatile((UART0 + DATA) as *mut u32, u32::from(b)) };
             }
         }
 
@@ -294,6 +316,12 @@ mod image {
         unsafe { core::ptr::read_volatile(&raw const __vf_boot) }
     }
 
+    /// The receive lanes the host provisioned (0, nothing written: UART0 alone).
+    fn lanes() -> u32 {
+        // SAFETY: as in `boot`: the second word of the BOOT region, never written by the program.
+        unsafe { core::ptr::read_volatile(&raw const __vf_lanes) }
+    }
+
     #[inline(never)]
     fn place_node(
         slot: &'static mut MaybeUninit<Node>,
@@ -343,11 +371,12 @@ mod image {
             debug::exit(debug::EXIT_FAILURE);
             loop {}
         };
-        Uart::init();
-        run(node, milli);
+        let uart = Uart::init(lanes());
+        hprintln!("vf-pil lanes={}", uart.lanes);
+        run(node, milli, uart);
     }
 
-    fn run(node: &mut Node, milli: u32) -> ! {
+    fn run(node: &mut Node, milli: u32, mut uart: Uart) -> ! {
         let mut clock = Clock {
             last: SYST::get_current(),
             total: 0,
@@ -363,7 +392,7 @@ mod image {
         let mut last_now_us = 0u64;
         hprintln!("pil-ready");
         loop {
-            let Some(b) = Uart::read() else {
+            let Some(b) = uart.read() else {
                 backoff();
                 // Between frames: the announcement, on the SysTick clock.
                 let now = clock.now_us();

@@ -42,6 +42,11 @@ pub struct RunArgs {
     /// `target/deploy/<board>/vf-pil.elf`, built by `scripts/deploy-build.sh <board>`).
     #[arg(long, value_name = "PATH")]
     pub pil_elf: Option<PathBuf>,
+    /// With `--firmware-target qemu:…`: how many of the board's UARTs (1–4) carry the
+    /// simulator's bytes to the image, striped byte by byte (QEMU takes one byte per UART at
+    /// a time: four carry about twice as much as one). The image answers on UART0.
+    #[arg(long, value_name = "N", default_value_t = 4, value_parser = clap::value_parser!(u32).range(1..=4))]
+    pub pil_lanes: u32,
     /// The AES key file shared with the firmware (32 hex digits, mode 600). Default: a fresh
     /// key per run, handed to the firmware the run starts.
     #[arg(long, value_name = "FILE")]
@@ -255,6 +260,7 @@ impl RunArgs {
                 FirmwareLaunch::Qemu {
                     board: board.clone(),
                     elf,
+                    lanes: self.pil_lanes,
                 }
             }
             (FirmwareTarget::Process, false) => FirmwareLaunch::Spawn(match self.firmware {

@@ -314,7 +314,7 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Start
     let path = match &opts.firmware {
         FirmwareLaunch::Connect => return Ok(None),
         FirmwareLaunch::Spawn(p) => p,
-        FirmwareLaunch::Qemu { board, elf } => {
+        FirmwareLaunch::Qemu { board, elf, lanes } => {
             let mut a = QemuArgs::new(
                 board,
                 elf.clone(),
@@ -323,6 +323,7 @@ fn spawn_firmware(opts: &RunOptions, id: TrialId) -> anyhow::Result<Option<Start
                 out.join(format!("firmware{tag}.out")),
             );
             a.timing_out = Some(out.join(format!("pil-timing{tag}.json")));
+            a.lanes = *lanes;
             return Ok(Some(Started::Qemu(Box::new(QemuFirmware::spawn(&a)?))));
         }
     };

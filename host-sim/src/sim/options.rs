@@ -27,6 +27,8 @@ pub(crate) enum FirmwareLaunch {
         board: String,
         /// The image.
         elf: PathBuf,
+        /// UARTs the simulator's bytes are striped over (1–4).
+        lanes: u32,
     },
 }
 

@@ -9,6 +9,11 @@
 //! had, relays what the target sends in answer (its safe-state commands) until the stream
 //! closes, and returns the figures, the UART throughput among them.
 //!
+//! The host's bytes may go over several UARTs ([`Lanes`]: byte `i` on lane `i mod n`, the
+//! order the image reads them in); the target answers on the first. QEMU's CMSDK UART takes
+//! one byte at a time from its socket, so four lanes carry about twice as much as one
+//! (`docs/pil.md`).
+//!
 //! [`Relay`] is the thread's loop without threads and sockets: any `Read + Write` stream and
 //! any [`CanBus`], one step at a time — what the unit tests drive.
 
@@ -172,18 +177,25 @@ pub struct Bridge {
 pub const FINISH_TIMEOUT: Duration = Duration::from_secs(30);
 
 impl Bridge {
-    /// Starts relaying between `uart` and a fresh endpoint on `bus`.
+    /// Starts relaying between the UART sockets `uarts` (the first carries both directions,
+    /// the others the host's bytes only: [`Lanes`]) and a fresh endpoint on `bus`.
     ///
     /// # Errors
-    /// The bus cannot be opened, or the socket not set non-blocking.
-    pub fn start(uart: UnixStream, bus: &BusSpec) -> io::Result<Self> {
+    /// The bus cannot be opened, no socket was given, or one cannot be set non-blocking.
+    pub fn start(uarts: Vec<UnixStream>, bus: &BusSpec) -> io::Result<Self> {
+        if uarts.is_empty() {
+            return Err(io::Error::new(ErrorKind::InvalidInput, "no UART socket"));
+        }
         let bus = bus.open()?;
-        uart.set_nonblocking(true)?;
+        for u in &uarts {
+            u.set_nonblocking(true)?;
+        }
+        let lanes = Lanes::new(uarts.into_iter().map(UartStream).collect());
         let stop = Arc::new(AtomicBool::new(false));
         let flag = stop.clone();
         let thread = std::thread::Builder::new()
             .name("pil-bridge".into())
-            .spawn(move || run(Relay::new(UartStream(uart), bus), &flag))?;
+            .spawn(move || run(Relay::new(lanes, bus), &flag))?;
         Ok(Self {
             stop,
             thread: Some(thread),
@@ -243,6 +255,61 @@ impl Write for UartStream {
     }
     fn flush(&mut self) -> io::Result<()> {
         self.0.flush()
+    }
+}
+
+/// Several streams as one: reads come from the first, written bytes go round robin (byte
+/// `i` of everything written to stream `i mod n`), each lane's share of one write written
+/// whole, the lanes in the order of the bytes so a reader taking them in that order never
+/// waits for a lane not yet written.
+pub struct Lanes<S> {
+    lanes: Vec<S>,
+    next: usize,
+}
+
+impl<S> Lanes<S> {
+    /// Over `lanes` (at least one).
+    pub fn new(lanes: Vec<S>) -> Self {
+        Self { lanes, next: 0 }
+    }
+
+    /// The streams.
+    pub fn lanes(&self) -> &[S] {
+        &self.lanes
+    }
+}
+
+impl<S: Read> Read for Lanes<S> {
+    fn read(&mut self, buf: &mut [u8]) -> io::Result<usize> {
+        match self.lanes.first_mut() {
+            Some(s) => s.read(buf),
+            None => Ok(0),
+        }
+    }
+}
+
+impl<S: Write> Write for Lanes<S> {
+    fn write(&mut self, buf: &[u8]) -> io::Result<usize> {
+        let n = self.lanes.len();
+        if n == 0 {
+            return Err(io::Error::new(ErrorKind::InvalidInput, "no lane"));
+        }
+        for k in 0..n.min(buf.len()) {
+            let lane = (self.next + k) % n;
+            let share: Vec<u8> = buf.iter().skip(k).step_by(n).copied().collect();
+            if let Some(s) = self.lanes.get_mut(lane) {
+                s.write_all(&share)?;
+            }
+        }
+        self.next = (self.next + buf.len()) % n;
+        Ok(buf.len())
+    }
+
+    fn flush(&mut self) -> io::Result<()> {
+        for s in &mut self.lanes {
+            s.flush()?;
+        }
+        Ok(())
     }
 }
 
@@ -332,6 +399,22 @@ mod tests {
         let mut b = [0u8; MAX_WIRE];
         let n = serial::encode_frame(f, &mut b);
         b[..n].to_vec()
+    }
+
+    #[test]
+    fn lanes_take_the_bytes_round_robin_across_writes() {
+        let mut l = Lanes::new(vec![Vec::<u8>::new(), Vec::new(), Vec::new()]);
+        l.write_all(&[0, 1, 2, 3]).expect("write");
+        l.write_all(&[4, 5]).expect("write");
+        l.write_all(&[6, 7, 8, 9, 10]).expect("write");
+        assert_eq!(
+            l.lanes(),
+            [vec![0, 3, 6, 9], vec![1, 4, 7, 10], vec![2, 5, 8]]
+        );
+        // One lane is the plain stream.
+        let mut one = Lanes::new(vec![Vec::<u8>::new()]);
+        one.write_all(&[1, 2, 3]).expect("write");
+        assert_eq!(one.lanes(), [vec![1, 2, 3]]);
     }
 
     #[test]

@@ -29,6 +29,10 @@ use crate::serial_bridge::{Bridge, BridgeStats};
 pub const KEY_ADDR: u32 = 0x003F_F000;
 /// Address of the boot counter word (`__vf_boot`, same files).
 pub const BOOT_ADDR: u32 = 0x003F_E000;
+/// Address of the receive lanes word (`__vf_lanes`, the word after the boot counter).
+pub const LANES_ADDR: u32 = BOOT_ADDR + 4;
+/// Receive lanes at most (UARTs 0–3 of the MPS2 boards).
+pub const MAX_LANES: u32 = 4;
 /// The QEMU machines the image runs on.
 pub const BOARDS: [&str; 2] = ["mps2-an386", "mps2-an500"];
 
@@ -51,6 +55,9 @@ pub struct QemuArgs {
     pub log: PathBuf,
     /// The QEMU binary.
     pub qemu: PathBuf,
+    /// UARTs the host's bytes are striped over (1..=[`MAX_LANES`]; the target answers on
+    /// UART0).
+    pub lanes: u32,
 }
 
 impl QemuArgs {
@@ -65,6 +72,7 @@ impl QemuArgs {
             timing_out: None,
             log,
             qemu: PathBuf::from("qemu-system-arm"),
+            lanes: MAX_LANES,
         }
     }
 }
@@ -312,9 +320,14 @@ impl QemuFirmware {
         };
         let key_bin = dir.join("key.bin");
         write_private(&key_bin, key.bytes()).map_err(|e| QemuError::Key(e.to_string()))?;
-        let sock = dir.join("uart0.sock");
-        let listener = UnixListener::bind(&sock).map_err(QemuError::Socket)?;
-        listener.set_nonblocking(true).map_err(QemuError::Socket)?;
+        let lanes = args.lanes.clamp(1, MAX_LANES);
+        let mut listeners = Vec::new();
+        for k in 0..lanes {
+            let sock = dir.join(format!("uart{k}.sock"));
+            let l = UnixListener::bind(&sock).map_err(QemuError::Socket)?;
+            l.set_nonblocking(true).map_err(QemuError::Socket)?;
+            listeners.push((sock, l));
+        }
         let boot = args.boot.unwrap_or_else(|| {
             std::time::SystemTime::now()
                 .duration_since(std::time::UNIX_EPOCH)
@@ -330,17 +343,24 @@ impl QemuFirmware {
             .args(["-icount", "shift=0"])
             .args(["-semihosting-config", "enable=on,target=native"])
             .arg("-kernel")
-            .arg(&args.elf)
-            .arg("-chardev")
-            .arg(format!("socket,id=uart0,path={}", sock.display()))
-            .args(["-serial", "chardev:uart0"])
-            .arg("-device")
+            .arg(&args.elf);
+        for (k, (sock, _)) in listeners.iter().enumerate() {
+            cmd.arg("-chardev")
+                .arg(format!("socket,id=uart{k},path={}", sock.display()))
+                .arg("-serial")
+                .arg(format!("chardev:uart{k}"));
+        }
+        cmd.arg("-device")
             .arg(format!(
                 "loader,file={},addr={KEY_ADDR:#x},force-raw=on",
                 key_bin.display()
             ))
             .arg("-device")
             .arg(format!("loader,addr={BOOT_ADDR:#x},data={boot},data-len=4"))
+            .arg("-device")
+            .arg(format!(
+                "loader,addr={LANES_ADDR:#x},data={lanes},data-len=4"
+            ))
             .stdin(Stdio::null())
             .stdout(out)
             .stderr(err);
@@ -365,33 +385,38 @@ impl QemuFirmware {
             .map_err(|e| QemuError::Start(format!("{}: {e}", args.qemu.display())))?;
         me.child = Some(child);
         let t = Instant::now();
-        let stream = loop {
-            match listener.accept() {
-                Ok((s, _)) => break s,
-                Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
-                    if let Some(s) = me.child.as_mut().and_then(|c| c.try_wait().ok().flatten()) {
-                        me.child = None;
-                        let log = std::fs::read_to_string(&args.log).unwrap_or_default();
-                        return Err(QemuError::Start(format!(
-                            "QEMU exited ({s}) before it connected the UART: {}",
-                            log.trim()
-                        )));
+        let mut streams = Vec::new();
+        for (sock, listener) in &listeners {
+            let stream = loop {
+                match listener.accept() {
+                    Ok((s, _)) => break s,
+                    Err(e) if e.kind() == io::ErrorKind::WouldBlock => {
+                        if let Some(s) = me.child.as_mut().and_then(|c| c.try_wait().ok().flatten())
+                        {
+                            me.child = None;
+                            let log = std::fs::read_to_string(&args.log).unwrap_or_default();
+                            return Err(QemuError::Start(format!(
+                                "QEMU exited ({s}) before it connected the UART: {}",
+                                log.trim()
+                            )));
+                        }
+                        if t.elapsed() > CONNECT_TIMEOUT {
+                            return Err(QemuError::Socket(io::Error::new(
+                                io::ErrorKind::TimedOut,
+                                format!(
+                                    "QEMU did not connect to {} within {CONNECT_TIMEOUT:?}",
+                                    sock.display()
+                                ),
+                            )));
+                        }
+                        std::thread::sleep(Duration::from_millis(5));
                     }
-                    if t.elapsed() > CONNECT_TIMEOUT {
-                        return Err(QemuError::Socket(io::Error::new(
-                            io::ErrorKind::TimedOut,
-                            format!(
-                                "QEMU did not connect to {} within {CONNECT_TIMEOUT:?}",
-                                sock.display()
-                            ),
-                        )));
-                    }
-                    std::thread::sleep(Duration::from_millis(5));
+                    Err(e) => return Err(QemuError::Socket(e)),
                 }
-                Err(e) => return Err(QemuError::Socket(e)),
-            }
-        };
-        me.bridge = Some(Bridge::start(stream, &args.bus).map_err(QemuError::Bridge)?);
+            };
+            streams.push(stream);
+        }
+        me.bridge = Some(Bridge::start(streams, &args.bus).map_err(QemuError::Bridge)?);
         Ok(me)
     }
 
@@ -501,6 +526,8 @@ mod tests {
                 x.contains(&format!("BOOT  : ORIGIN = {BOOT_ADDR:#010X}").replace("0X", "0x")),
                 "{b}"
             );
+            assert!(x.contains("__vf_lanes = ORIGIN(BOOT) + 4;"), "{b}");
+            assert_eq!(LANES_ADDR, BOOT_ADDR + 4);
         }
     }
 
