@@ -11,8 +11,9 @@
 # Builds what it needs: host-sim and vf-firmware (profile vmtest, as the CI's VM steps), the
 # vf-pil image (profile deploy, the command of scripts/deploy-build.sh, into
 # target/deploy/<board>/vf-pil.elf). Output in target/pil/<board>/{process,qemu}/.
-# Runtime on this 2-core machine, warm builds, 2 simulated seconds: 63 s at load 2 (of which the
-# PIL trial 28 s), 4 min 40 s at load 6 (88 s); the UART link, 10-20 kB/s, dominates (docs/pil.md).
+# Runtime on this 2-core machine, warm builds, 2 simulated seconds: about 20 s at load 1.5 (the PIL
+# trial 13 s over four UART lanes), up to 4 min 40 s at load 6 (the UART link dominates and
+# slows down with the load: docs/pil.md). PIL_MAX_TIME=60 runs seed 3's whole insertion (77 s).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 root=$PWD
