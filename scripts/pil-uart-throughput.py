@@ -14,6 +14,7 @@ cost is the UART, not the node).
 i mod lanes, as the bridge does (`shared_host::serial_bridge::Lanes`).
 """
 import os
+import shutil
 import socket
 import struct
 import subprocess
@@ -95,6 +96,7 @@ def main():
             break
     dt = time.monotonic() - t0
     q.wait(timeout=120)
+    shutil.rmtree(d, ignore_errors=True)
     print(end)
     print(f"{board}, {lanes} lane(s): {len(data)} bytes ({n} packets of {len(frame)} bytes) in {dt:.2f} s: "
           f"{len(data) / dt:.0f} B/s, {n / dt:.0f} frames/s")
