@@ -32,6 +32,8 @@ fn main() {
 
 #[cfg(target_os = "none")]
 mod key;
+#[cfg(target_os = "none")]
+mod measure;
 #[cfg(all(
     target_os = "none",
     any(feature = "mps2-an386", feature = "mps2-an500")
@@ -42,9 +44,8 @@ mod secoc_cost;
 mod image {
     use core::mem::MaybeUninit;
     use core::panic::PanicInfo;
-    use core::sync::atomic::{Ordering, compiler_fence};
 
-    use cortex_m::peripheral::SYST;
+    use crate::measure::{CALIBRATION_NOPS, PAINT, SYST_MASK, calibrate, counts, stack_high_water};
     use cortex_m::peripheral::syst::SystClkSource;
     use cortex_m_rt::entry;
     use cortex_m_semihosting::{debug, hprintln};
@@ -60,57 +61,12 @@ mod image {
     /// The host's result for it.
     static EXPECTED: &str = include_str!("../../golden/expected.txt");
 
-    const PAINT: u32 = 0xCCCC_CCCC;
-    const SYST_MASK: u32 = 0x00FF_FFFF;
-    const CALIBRATION_NOPS: u32 = 4000;
-
-    unsafe extern "C" {
-        static _stack_start: u32;
-        static _stack_end: u32;
-    }
-
-    /// SysTick counts since `start` (it counts down and wraps at 2^24).
-    #[inline(always)]
-    fn elapsed(start: u32) -> u32 {
-        start.wrapping_sub(SYST::get_current()) & SYST_MASK
-    }
-
-    /// SysTick counts of `f`, with compiler fences so no work moves across the reads.
-    #[inline(always)]
-    fn counts<R>(f: impl FnOnce() -> R) -> (u32, R) {
-        compiler_fence(Ordering::SeqCst);
-        let t0 = SYST::get_current();
-        compiler_fence(Ordering::SeqCst);
-        let r = core::hint::black_box(f());
-        compiler_fence(Ordering::SeqCst);
-        let d = elapsed(t0);
-        compiler_fence(Ordering::SeqCst);
-        (d, r)
-    }
-
-    /// Lowest address below `_stack_start` whose paint was overwritten: the stack's deepest point.
-    fn stack_high_water() -> (u32, u32) {
-        let top = &raw const _stack_start as usize;
-        let bottom = &raw const _stack_end as usize;
-        let mut p = bottom;
-        while p < top {
-            // SAFETY: [bottom, top) is the stack region of the linker script, word aligned
-            // (cortex-m-rt asserts it); reading it has no side effects.
-            let v = unsafe { core::ptr::read_volatile(p as *const u32) };
-            if v != PAINT {
-                break;
-            }
-            p += 4;
-        }
-        ((top - p) as u32, (top - bottom) as u32)
-    }
-
     /// Paints the free stack below the current stack pointer again (the region the next call
     /// will use), so that the following [`stack_high_water`] measures that call alone.
     #[inline(never)]
     fn repaint_below_sp() -> usize {
         let sp = cortex_m::register::msp::read() as usize;
-        let bottom = &raw const _stack_end as usize;
+        let (bottom, _) = crate::measure::stack_region();
         // 64 bytes of headroom for this function's own frame.
         let mut p = bottom;
         while p + 64 < sp {
@@ -127,15 +83,6 @@ mod image {
     /// authentication cost its receive path, so the image needs one such static, not two, and
     /// no construction passes it through the stack.
     static mut NODE: MaybeUninit<Node> = MaybeUninit::uninit();
-
-    /// SysTick counts of `CALIBRATION_NOPS` `nop`s: instructions per count = nops / counts.
-    fn calibrate() -> u32 {
-        let (c, ()) = counts(|| {
-            // SAFETY: nops only.
-            unsafe { core::arch::asm!(".rept 4000", "nop", ".endr", options(nomem, nostack)) }
-        });
-        c
-    }
 
     #[entry]
     fn main() -> ! {
@@ -242,7 +189,7 @@ mod image {
             let sp = repaint_below_sp();
             let (d, out) = counts(|| c.step(now, i));
             let (used, _) = stack_high_water();
-            let top = &raw const _stack_start as usize;
+            let (_, top) = crate::measure::stack_region();
             tick_stack = tick_stack.max(used.saturating_sub((top - sp) as u32) as usize);
             golden_max = golden_max.max(d);
             out
@@ -411,7 +358,7 @@ mod image {
     /// measured ticks); prints `pc 0x… 0x…` (PC, LR) lines.
     #[cfg(feature = "profile")]
     #[inline(never)]
-    fn profile_run(ctl: &mut Controller, syst: &mut SYST) {
+    fn profile_run(ctl: &mut Controller, syst: &mut cortex_m::peripheral::SYST) {
         syst.set_reload(97);
         syst.clear_current();
         syst.enable_interrupt();

@@ -1,5 +1,5 @@
 //! `vf-pil`: the firmware node on an emulated Cortex-M, in the loop with the simulator
-//! (processor-in-the-loop, `docs/pil.md`).
+//! (processor-in-the-loop, `docs/deploy.md, Processor in the loop`).
 //!
 //! The same [`firmware::node::Node`] as `vf-firmware`, with the same lockstep gate
 //! ([`firmware::lockstep::Lockstep`]); its CAN frames cross the CMSDK APB UART0 of the MPS2
@@ -39,6 +39,11 @@ fn main() {
     any(feature = "mps2-an386", feature = "mps2-an500")
 ))]
 mod key;
+#[cfg(all(
+    target_os = "none",
+    any(feature = "mps2-an386", feature = "mps2-an500")
+))]
+mod measure;
 
 /// Other boards have no UART0 at this address nor a BOOT word: the image only says so.
 #[cfg(all(
@@ -68,8 +73,8 @@ mod image {
 mod image {
     use core::mem::MaybeUninit;
     use core::panic::PanicInfo;
-    use core::sync::atomic::{Ordering, compiler_fence};
 
+    use crate::measure::{CALIBRATION_NOPS, SYST_MASK, calibrate, counts, stack_high_water};
     use cortex_m::peripheral::SYST;
     use cortex_m::peripheral::syst::SystClkSource;
     use cortex_m_rt::entry;
@@ -85,8 +90,6 @@ mod image {
     use shared::wire::messages::CostUnit;
     use shared::wire::serial::{self, Control, Decoder, MAX_WIRE, Packet};
 
-    const SYST_MASK: u32 = 0x00FF_FFFF;
-    const CALIBRATION_NOPS: u32 = 4000;
     /// SysTick counts per µs: the MPS2 boards' 25 MHz system clock (under `-icount shift=0`
     /// one instruction is 1 ns of virtual time and one count 40 instructions).
     const COUNTS_PER_US: u64 = 25;
@@ -109,8 +112,6 @@ mod image {
         static __vf_boot: u32;
         /// The number of receive lanes (memory.x: the word after the boot counter).
         static __vf_lanes: u32;
-        static _stack_start: u32;
-        static _stack_end: u32;
     }
 
     /// The CMSDK APB UARTs of the MPS2 boards (QEMU hw/char/cmsdk-apb-uart.c and
@@ -118,7 +119,7 @@ mod image {
     /// (bit 0 TX enable, bit 1 RX enable), BAUDDIV +0x10 (≥ 16). Polled; one byte each way at
     /// a time. The image transmits on UART0 only. It receives on the first `lanes` of UARTs
     /// 0–3: byte `i` of the host's stream arrives on UART `i mod lanes` (QEMU hands each UART
-    /// one byte at a time, so more lanes carry more; `docs/pil.md`).
+    /// one byte at a time, so more lanes carry more; `docs/deploy.md, Processor in the loop`).
     struct Uart {
         lanes: usize,
         next: usize,
@@ -209,33 +210,6 @@ mod image {
         fn now_us(&mut self) -> u64 {
             self.now() / COUNTS_PER_US
         }
-    }
-
-    /// SysTick counts since `start` (it counts down and wraps at 2^24).
-    #[inline(always)]
-    fn elapsed(start: u32) -> u32 {
-        start.wrapping_sub(SYST::get_current()) & SYST_MASK
-    }
-
-    /// SysTick counts of `f`, with compiler fences so no work moves across the reads.
-    #[inline(always)]
-    fn counts<R>(f: impl FnOnce() -> R) -> (u32, R) {
-        compiler_fence(Ordering::SeqCst);
-        let t0 = SYST::get_current();
-        compiler_fence(Ordering::SeqCst);
-        let r = f();
-        compiler_fence(Ordering::SeqCst);
-        let d = elapsed(t0);
-        compiler_fence(Ordering::SeqCst);
-        (d, r)
-    }
-
-    fn calibrate() -> u32 {
-        let (c, ()) = counts(|| {
-            // SAFETY: nops only.
-            unsafe { core::arch::asm!(".rept 4000", "nop", ".endr", options(nomem, nostack)) }
-        });
-        c
     }
 
     /// Frames the node sends during one call: sent after it, so the measured cost is the
@@ -529,7 +503,7 @@ mod image {
         };
         report("tick", tc, &tick_stats, milli, TICK_BIN);
         report("receive", rc, &rx_stats, milli, RECEIVE_BIN);
-        let (used, region) = stack_used();
+        let (used, region) = stack_high_water();
         hprintln!("pil-stack used={} region={}", used, region);
         hprintln!("pil-done");
         debug::exit(debug::EXIT_SUCCESS);
@@ -606,22 +580,6 @@ mod image {
             hprint!(" {}:{}", b * bin, n);
         }
         hprintln!("");
-    }
-
-    /// The stack's deepest point (cortex-m-rt `paint-stack`: the lowest overwritten word).
-    fn stack_used() -> (u32, u32) {
-        let top = &raw const _stack_start as usize;
-        let bottom = &raw const _stack_end as usize;
-        let mut p = bottom;
-        while p < top {
-            // SAFETY: [bottom, top) is the stack region of the linker script, word aligned.
-            let v = unsafe { core::ptr::read_volatile(p as *const u32) };
-            if v != 0xCCCC_CCCC {
-                break;
-            }
-            p += 4;
-        }
-        ((top - p) as u32, (top - bottom) as u32)
     }
 
     #[panic_handler]
