@@ -250,14 +250,7 @@ impl FirmwareProcess {
 
     /// `Some(status)` the first time it is seen to have exited.
     pub fn exited(&mut self) -> Option<ExitStatus> {
-        let c = self.child.as_mut()?;
-        match c.try_wait() {
-            Ok(Some(s)) => {
-                self.child = None;
-                Some(s)
-            }
-            _ => None,
-        }
+        reap_if_exited(&mut self.child)
     }
 
     /// Whether it is still running.
@@ -360,6 +353,18 @@ pub fn workspace_binary(package: &str, bin: &str) -> io::Result<PathBuf> {
         ));
     }
     Ok(path)
+}
+
+/// `Some(status)` if the child in `slot` has exited, which then empties the slot (so the
+/// status is reported once and the child is not waited for again).
+pub(super) fn reap_if_exited(slot: &mut Option<Child>) -> Option<ExitStatus> {
+    match slot.as_mut()?.try_wait() {
+        Ok(Some(s)) => {
+            *slot = None;
+            Some(s)
+        }
+        _ => None,
+    }
 }
 
 #[cfg(test)]

@@ -1,4 +1,4 @@
-//! The PIL image `vf-pil` under QEMU as the firmware of a run (`docs/pil.md`): the launcher,
+//! The PIL image `vf-pil` under QEMU as the firmware of a run (`docs/deploy.md, Processor in the loop`): the launcher,
 //! the serial bridge to the bus, and the image's timing summary.
 //!
 //! [`QemuFirmware::spawn`] provisions the key and a fresh boot counter through QEMU's generic
@@ -162,6 +162,9 @@ pub struct PilReport {
     pub board: String,
     /// The image's boot counter.
     pub boot: u64,
+    /// Receive lanes the image used (UARTs).
+    #[serde(default)]
+    pub lanes: u64,
     /// Counters of the image's end line (`ticks`, `rx_frames`, `serial_errors`, …).
     pub end: BTreeMap<String, u64>,
     /// `Node::tick`, each tick.
@@ -208,8 +211,14 @@ impl PilReport {
                 }
             }
             if line.starts_with("vf-pil ") {
-                r.board = m.get("board").cloned().unwrap_or_default();
-                r.boot = num("boot");
+                // The banner (`board=… boot=…`) and the lane count come on separate lines.
+                if let Some(b) = m.get("board") {
+                    r.board = b.clone();
+                    r.boot = num("boot");
+                }
+                if m.contains_key("lanes") {
+                    r.lanes = num("lanes");
+                }
             } else if line.starts_with("pil-end ") {
                 r.end = nums(&m);
             } else if line.starts_with("pil-timing ")
@@ -427,14 +436,7 @@ impl QemuFirmware {
 
     /// `Some(status)` the first time QEMU is seen to have exited.
     pub fn exited(&mut self) -> Option<std::process::ExitStatus> {
-        let c = self.child.as_mut()?;
-        match c.try_wait() {
-            Ok(Some(s)) => {
-                self.child = None;
-                Some(s)
-            }
-            _ => None,
-        }
+        super::process::reap_if_exited(&mut self.child)
     }
 
     /// Ends the run: the end marker through the bridge (the image commands its safe state,
@@ -534,6 +536,7 @@ mod tests {
     #[test]
     fn the_summary_lines_parse() {
         let log = "vf-pil board=mps2-an386 boot=7 key=provisioned instr_per_count_milli=40000\n\
+vf-pil lanes=4\n\
 pil-ready\n\
 pil-end ticks=3 rx_frames=10 tx_frames=8 serial_errors=0\n\
 pil-timing kind=tick n=3 max=52000 p50=40000 p99=52000 p999=52000 mean=44000\n\
@@ -545,8 +548,8 @@ pil-hist kind=receive width=50000 0:2 700000:1\n\
 pil-stack used=1000 region=2000\npil-done\n";
         let r = PilReport::parse(log);
         assert_eq!(
-            (r.board.as_str(), r.boot, r.complete),
-            ("mps2-an386", 7, true)
+            (r.board.as_str(), r.boot, r.lanes, r.complete),
+            ("mps2-an386", 7, 4, true)
         );
         assert_eq!(r.end["ticks"], 3);
         assert_eq!((r.tick.max, r.tick.p999, r.tick.n), (52000, 52000, 3));
