@@ -66,6 +66,15 @@ fn short_seeded_trial_with_default_guides_end_to_end() {
     // 12 s at 1 kHz, lockstep: every tick answered.
     assert_eq!(r["ticks"], 12_000);
     assert_eq!(r["frame_errors"], 0);
+    // One arm: one command per tick taken, and the node's commands for the arm the scenario
+    // does not have are not "passed over" ones.
+    assert_eq!(
+        (
+            r["torque_commands"].as_u64(),
+            r["commands_other_tick"].as_u64()
+        ),
+        (Some(12_000), Some(0))
+    );
     assert!(r["frames_rx"].as_u64().unwrap() >= 2 * 12_000);
     // The guide weights arrived (GuideTelemetry) and the guides acted at some point: the
     // first disc is lifted to the start, where every rail begins.

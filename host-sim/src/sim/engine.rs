@@ -379,7 +379,8 @@ struct Inbox<'a, S> {
     fb: &'a mut Feedback,
     watch: &'a mut FirmwareWatch,
     scenario: &'a mut S,
-    /// Torque commands passed over: not for the tick being waited for.
+    /// Torque commands passed over: for one of the scenario's arms but not for the tick being
+    /// waited for.
     other_tick: u64,
     /// Every torque command the arms took, in order.
     torque: TorqueHash,
@@ -430,7 +431,10 @@ impl TorqueHash {
 impl<S: Scenario> Inbox<'_, S> {
     fn take(&mut self, m: &Message, accept: Accept) {
         if let Message::TorqueCommand(c) = m {
-            if matches!(accept, Accept::Tick(t) if t != c.tick) {
+            if !self.arms.iter().any(|a| a.arm() == c.arm) {
+                // An arm the scenario does not have (pick-and-place plays one): the node
+                // commands both, and this one is neither a late command nor the arms' input.
+            } else if matches!(accept, Accept::Tick(t) if t != c.tick) {
                 self.other_tick += 1;
             } else {
                 self.torque.add(c);
