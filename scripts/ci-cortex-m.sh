@@ -15,22 +15,8 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# Bounds (docs/deploy.md), in instructions per tick at 16 experts, max over the sweep,
-# measured with rustc 1.95 / QEMU 7.2: 49,720 without a camera frame, 60,080 with one. The
-# fail-safe tick (docs/safety.md: plausibility of both joint states, fixture blending, the
-# energy tank and the damper's dissipation) added 800 to the 48,920 / 59,280 before it, which
-# took the frame tick 80 past the former 60,000; the bounds are 0.8 % / 1.6 % above the
-# measurements.
-BOUND_16_NOFRAME=${BOUND_16_NOFRAME:-50500}
-BOUND_16_FRAME=${BOUND_16_FRAME:-60500}
-# The guide variants (firmware/src/sweep.rs: MAX_GUIDES = 8 guides of 64 samples on top of
-# every fixture of teleoperation variant 1, and the same in co-manipulation), measured with
-# rustc 1.95 / QEMU 7.2 at 16 experts: 58,760 instructions for the steady tick, 90,440 for
-# the worst (a re-acquiring camera frame in the tick that re-uploads all eight guides, which
-# projects the end effector onto every rail); the bounds are 2.1 % / 1.7 % above. Not part
-# of the bounds above, which keep meaning the teleoperation tick of seed 000.
-BOUND_16_GUIDES_NOFRAME=${BOUND_16_GUIDES_NOFRAME:-60000}
-BOUND_16_GUIDES_FRAME=${BOUND_16_GUIDES_FRAME:-92000}
+# The bounds: scripts/cortex-m-bounds.sh (shared with scripts/pil.sh).
+. scripts/cortex-m-bounds.sh
 
 scripts/deploy-build.sh mps2-an386
 log=target/deploy/mps2-an386/qemu.log
@@ -75,14 +61,12 @@ echo "16 experts and 8 guides (teleoperation and co-manipulation), M4F, max inst
 # tick. The bound is 2 % above the receive figure.
 # Peak stack of the whole image run (boot, golden run, sweep, authentication cost), painted
 # and scanned under QEMU: deterministic, and the budget every target's stack is sized for.
-STACK_BOUND=${STACK_BOUND:-16384}
 stack_peak=$(sed -n 's/^stack .*total_used=\([0-9]*\).*/\1/p' "$log")
 echo "peak stack of the M4F image: ${stack_peak:-?} bytes (bound $STACK_BOUND)"
 [ -n "$stack_peak" ] && [ "$stack_peak" -le "$STACK_BOUND" ] || {
   echo "FAIL: stack peak above the bound (or not reported: $log)" >&2
   exit 1
 }
-BOUND_16_FRAME_RECEIVE=${BOUND_16_FRAME_RECEIVE:-784000}
 sec=$(grep '^secoc ' "$log" || true)
 [ -n "$sec" ] || { echo "FAIL: no authentication measurement in $log" >&2; exit 1; }
 kv() { sed -n "s/.* $1=\([0-9]*\).*/\1/p" <<<"$sec"; }
