@@ -16,7 +16,7 @@
 #   vf-pil.elf                    (QEMU boards) the processor-in-the-loop image: the node on the
 #                                 board's UART0, driven by host-sim's SYNC through the serial
 #                                 bridge (`host-sim run --firmware-target qemu:<board>`,
-#                                 docs/pil.md); built, not run, here
+#                                 docs/deploy.md, Processor in the loop); built, not run, here
 #   vf-nopanic.elf                the link-time no-panic check: its link fails if a panic
 #                                 path survives in the code that takes untrusted input
 #                                 (Controller::step, the upload decoders and table builders,

@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""UART throughput of the PIL link (docs/pil.md): how fast QEMU's CMSDK APB UART0 takes bytes
+"""UART throughput of the PIL link (docs/deploy.md, Processor in the loop): how fast QEMU's CMSDK APB UART0 takes bytes
 from the host socket into the vf-pil image.
 
 Starts the image as the bridge does (-icount shift=0, UART0 on a Unix socket), waits for its

@@ -34,7 +34,7 @@ pub struct RunArgs {
     pub connect: bool,
     /// Which firmware the run starts: `process` (`vf-firmware`, the default) or the PIL image
     /// `vf-pil` under QEMU on a board, `qemu:mps2-an386` (Cortex-M4F) or `qemu:mps2-an500`
-    /// (Cortex-M7), its CAN frames bridged over the emulated UART (`docs/pil.md`). The PIL
+    /// (Cortex-M7), its CAN frames bridged over the emulated UART (`docs/deploy.md, Processor in the loop`). The PIL
     /// target writes `pil-timing.json` (instructions per tick) beside `report.json`.
     #[arg(long, value_name = "TARGET", default_value = "process", value_parser = firmware_target, conflicts_with = "connect")]
     pub firmware_target: FirmwareTarget,

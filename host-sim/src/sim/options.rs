@@ -21,7 +21,7 @@ pub(crate) enum FirmwareLaunch {
     /// One is already running on the bus.
     Connect,
     /// The PIL image `vf-pil` on this QEMU board (`mps2-an386`, `mps2-an500`), one QEMU per
-    /// trial, bridged to the bus over its UART (`docs/pil.md`).
+    /// trial, bridged to the bus over its UART (`docs/deploy.md, Processor in the loop`).
     Qemu {
         /// The QEMU machine.
         board: String,
@@ -178,7 +178,7 @@ impl Default for RunOptions {
 
 impl RunOptions {
     /// Slows the engine's waits to a firmware behind a slow link: the PIL image's UART takes
-    /// about 10 kB/s (`docs/pil.md`), so a camera-frame tick's 3 kB take a quarter of a
+    /// about 10 kB/s (`docs/deploy.md, Processor in the loop`), so a camera-frame tick's 3 kB take a quarter of a
     /// second and an upload seconds. A resent tick would make the firmware run an extra tick
     /// (engine docs) and change the trial, so the resend waits longer than any tick takes.
     pub(crate) fn for_slow_link(&mut self) {

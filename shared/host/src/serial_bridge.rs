@@ -1,4 +1,4 @@
-//! The processor-in-the-loop bridge (`docs/pil.md`): CAN frames between a byte stream — the
+//! The processor-in-the-loop bridge (`docs/deploy.md, Processor in the loop`): CAN frames between a byte stream — the
 //! emulated MCU's UART, which QEMU connects to a Unix socket — and a bus ([`BusSpec`]: the
 //! userspace bus or SocketCAN).
 //!
@@ -12,7 +12,7 @@
 //! The host's bytes may go over several UARTs ([`Lanes`]: byte `i` on lane `i mod n`, the
 //! order the image reads them in); the target answers on the first. QEMU's CMSDK UART takes
 //! one byte at a time from its socket, so four lanes carry about twice as much as one
-//! (`docs/pil.md`).
+//! (`docs/deploy.md, Processor in the loop`).
 //!
 //! [`Relay`] is the thread's loop without threads and sockets: any `Read + Write` stream and
 //! any [`CanBus`], one step at a time — what the unit tests drive.

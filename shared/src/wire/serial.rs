@@ -1,4 +1,4 @@
-//! CAN (FD) frames over a byte stream: the processor-in-the-loop link (`docs/pil.md`).
+//! CAN (FD) frames over a byte stream: the processor-in-the-loop link (`docs/deploy.md, Processor in the loop`).
 //!
 //! An emulated MCU has no CAN controller QEMU can connect to the host's bus, but it has a UART.
 //! Each frame crosses it as one **packet**, COBS-encoded (Consistent Overhead Byte Stuffing,
