@@ -13,7 +13,8 @@
 //! - **Step pattern**: symmetric, unweighted (Sakoe–Chiba "symmetric1"): from `(i, j)` to
 //!   `(i+1, j)`, `(i, j+1)` or `(i+1, j+1)`, each cell's cost added once, both ends anchored
 //!   (`(0,0)` and `(n−1, m−1)` are on the path). Ties prefer the diagonal step.
-//!   An optional Sakoe–Chiba band keeps `|i/(n−1) − j/(m−1)| ≤ w`.
+//!   An optional Sakoe–Chiba band keeps `|i/(n−1) − j/(m−1)| ≤ w`; only the band's cells
+//!   are computed and stored (`≈ (1 − (1 − w)²)·n·m` of them).
 //! - **Warped demonstration**: one sample per reference index `i`, at normalised time
 //!   `s_i = i/(n−1)`: the pose matched to `i`, or, when the path matches several demonstration
 //!   samples to `i` (the demonstrator was slower there, or paused), their mean — position
@@ -66,26 +67,31 @@ pub(crate) fn dtw(
     }
     let inside = |i: usize, j: usize| match band {
         None => true,
-        Some(w) => {
-            let a = if n > 1 {
-                i as f64 / (n - 1) as f64
-            } else {
-                0.0
-            };
-            let b = if m > 1 {
-                j as f64 / (m - 1) as f64
-            } else {
-                0.0
-            };
-            (a - b).abs() <= w
-        }
+        Some(w) => (unit(i, n) - unit(j, m)).abs() <= w,
     };
-    let mut acc = vec![f64::INFINITY; n * m];
+    // Banded storage: row i holds only its columns inside the band, `lo[i]..hi[i]` (the band
+    // is an interval of normalised j, moving right with i), so the work and memory are the
+    // band's cells, not n·m.
+    let mut lo = vec![0usize; n];
+    let mut hi = vec![0usize; n];
+    let mut offset = vec![0usize; n + 1];
     for i in 0..n {
-        for j in 0..m {
-            if !inside(i, j) {
-                continue;
-            }
+        let (a, b) = match band {
+            None => (0, m),
+            Some(w) => band_columns(i, n, m, w, &inside),
+        };
+        lo[i] = a;
+        hi[i] = b;
+        offset[i + 1] = offset[i] + (b - a);
+    }
+    let grid = Banded {
+        lo: &lo,
+        hi: &hi,
+        offset: &offset,
+    };
+    let mut acc = vec![f64::INFINITY; offset[n]];
+    for i in 0..n {
+        for j in lo[i]..hi[i] {
             let c = cost(i, j);
             if c.is_nan() {
                 return Err(LearnError::InvalidParameter(format!(
@@ -95,13 +101,13 @@ pub(crate) fn dtw(
             let prev = if i == 0 && j == 0 {
                 0.0
             } else {
-                let (diag, up, left) = predecessors(&acc, m, i, j);
+                let (diag, up, left) = grid.predecessors(&acc, i, j);
                 diag.min(up).min(left)
             };
-            acc[i * m + j] = c + prev;
+            acc[offset[i] + j - lo[i]] = c + prev;
         }
     }
-    let total = acc[n * m - 1];
+    let total = grid.at(&acc, Some(n - 1), Some(m - 1));
     if !total.is_finite() {
         return Err(LearnError::InvalidParameter(
             "DTW band too narrow: no warping path".into(),
@@ -110,7 +116,7 @@ pub(crate) fn dtw(
     let mut path = vec![(n - 1, m - 1)];
     let (mut i, mut j) = (n - 1, m - 1);
     while i > 0 || j > 0 {
-        let (diag, up, left) = predecessors(&acc, m, i, j);
+        let (diag, up, left) = grid.predecessors(&acc, i, j);
         if diag <= up && diag <= left {
             i -= 1;
             j -= 1;
@@ -125,15 +131,76 @@ pub(crate) fn dtw(
     Ok((total, path))
 }
 
-/// The accumulated costs of the symmetric1 predecessors of cell `(i, j)` in the row-major
-/// `acc` of row length `m`: `(i−1, j−1)`, `(i−1, j)`, `(i, j−1)`, ∞ off the grid.
-fn predecessors(acc: &[f64], m: usize, i: usize, j: usize) -> (f64, f64, f64) {
-    let at = |i: Option<usize>, j: Option<usize>| match (i, j) {
-        (Some(i), Some(j)) => acc[i * m + j],
-        _ => f64::INFINITY,
-    };
-    let (pi, pj) = (i.checked_sub(1), j.checked_sub(1));
-    (at(pi, pj), at(pi, Some(j)), at(Some(i), pj))
+/// `i/(n−1)`, 0 for a single sample.
+fn unit(i: usize, n: usize) -> f64 {
+    if n > 1 {
+        i as f64 / (n - 1) as f64
+    } else {
+        0.0
+    }
+}
+
+/// The columns `lo..hi` of row `i` inside the Sakoe–Chiba band `w` (empty when none is):
+/// a guess from the band's edges, then corrected with `inside` itself so that the banded
+/// grid holds exactly the cells the band test admits.
+fn band_columns(
+    i: usize,
+    n: usize,
+    m: usize,
+    w: f64,
+    inside: &impl Fn(usize, usize) -> bool,
+) -> (usize, usize) {
+    let a = unit(i, n);
+    let scale = (m - 1) as f64;
+    let guess = |x: f64| (x * scale).clamp(0.0, scale) as usize;
+    let mut lo = guess(a - w);
+    while lo > 0 && inside(i, lo - 1) {
+        lo -= 1;
+    }
+    while lo < m && !inside(i, lo) {
+        lo += 1;
+    }
+    if lo == m {
+        return (m, m);
+    }
+    let mut hi = guess(a + w).max(lo);
+    while hi + 1 < m && inside(i, hi + 1) {
+        hi += 1;
+    }
+    while hi > lo && !inside(i, hi) {
+        hi -= 1;
+    }
+    (lo, hi + 1)
+}
+
+/// The row layout of the banded accumulated-cost grid.
+struct Banded<'a> {
+    lo: &'a [usize],
+    hi: &'a [usize],
+    offset: &'a [usize],
+}
+
+impl Banded<'_> {
+    /// The accumulated cost of cell `(i, j)`, ∞ off the grid or outside the band.
+    fn at(&self, acc: &[f64], i: Option<usize>, j: Option<usize>) -> f64 {
+        match (i, j) {
+            (Some(i), Some(j)) if self.lo[i] <= j && j < self.hi[i] => {
+                acc[self.offset[i] + j - self.lo[i]]
+            }
+            _ => f64::INFINITY,
+        }
+    }
+
+    /// The accumulated costs of the symmetric1 predecessors of cell `(i, j)`:
+    /// `(i−1, j−1)`, `(i−1, j)`, `(i, j−1)`.
+    fn predecessors(&self, acc: &[f64], i: usize, j: usize) -> (f64, f64, f64) {
+        let (pi, pj) = (i.checked_sub(1), j.checked_sub(1));
+        (
+            self.at(acc, pi, pj),
+            self.at(acc, pi, Some(j)),
+            self.at(acc, Some(i), pj),
+        )
+    }
 }
 
 /// For every reference index `0..n`, the inclusive range of sequence indices the path
@@ -258,6 +325,46 @@ mod tests {
         assert_eq!(cost, 0.0);
         let r = matched_ranges(&path, a.len());
         assert_eq!(r, vec![(0, 0), (1, 1), (2, 4), (5, 5), (6, 6)]);
+    }
+
+    /// The banded grid gives the cost and path of a full grid whose out-of-band cells are
+    /// infinite (the definition of the band).
+    #[test]
+    fn banded_dtw_equals_the_masked_full_grid() {
+        let (n, m) = (37, 53);
+        let c =
+            |i: usize, j: usize| ((i * 7 + j * 13) % 17) as f64 + 0.1 * (i as f64 - j as f64).abs();
+        for w in [0.05, 0.2, 0.5, 2.0] {
+            let inside = |i: usize, j: usize| (unit(i, n) - unit(j, m)).abs() <= w;
+            let mut acc = vec![f64::INFINITY; n * m];
+            for i in 0..n {
+                for j in 0..m {
+                    if !inside(i, j) {
+                        continue;
+                    }
+                    let at = |a: Option<usize>, b: Option<usize>| match (a, b) {
+                        (Some(a), Some(b)) => acc[a * m + b],
+                        _ => f64::INFINITY,
+                    };
+                    let prev = if i == 0 && j == 0 {
+                        0.0
+                    } else {
+                        let (pi, pj) = (i.checked_sub(1), j.checked_sub(1));
+                        at(pi, pj).min(at(pi, Some(j))).min(at(Some(i), pj))
+                    };
+                    acc[i * m + j] = c(i, j) + prev;
+                }
+            }
+            let (total, path) = dtw(n, m, Some(w), c).unwrap();
+            assert_eq!(total, acc[n * m - 1], "w {w}");
+            assert!(path.iter().all(|&(i, j)| inside(i, j)));
+            let sum: f64 = path.iter().map(|&(i, j)| c(i, j)).sum();
+            assert!((sum - total).abs() < 1e-9);
+        }
+        assert_eq!(
+            dtw(n, m, Some(2.0), c).unwrap(),
+            dtw(n, m, None, c).unwrap()
+        );
     }
 
     #[test]
