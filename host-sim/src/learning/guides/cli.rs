@@ -45,7 +45,8 @@ pub enum GuidesCommand {
     /// List the guides: name, version, samples, history.
     List,
     /// Add a demonstration: refine the most plausible guide (relative likelihood > c, eq.
-    /// 36–38) with the incremental EM, or create a new guide.
+    /// 36–38, each guide scored at its DTW phase) with the incremental EM, or create a new
+    /// guide.
     Add {
         /// Demonstration CSV with columns x,y,z (and optionally t).
         demo: PathBuf,
@@ -56,8 +57,8 @@ pub enum GuidesCommand {
         #[arg(long, default_value_t = guides::cluster::DEFAULT_THRESHOLD)]
         threshold: f64,
     },
-    /// Refine guide NAME with a demonstration (incremental EM, eq. 30–35), whatever its
-    /// likelihood.
+    /// Refine guide NAME with a demonstration (incremental EM, eq. 30–35) at the guide's DTW
+    /// phase, whatever its likelihood.
     Refine {
         /// The guide.
         name: String,
@@ -188,10 +189,11 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
             )?;
             for (n, c) in &out.candidates {
                 crate::outln!(
-                    "  {n}: relative likelihood {:.4e} (log {:.3}) {:?}",
+                    "  {n}: relative likelihood {:.4e} (log {:.3}) {:?}, at its DTW phase {:.1} mm RMS from it",
                     c.relative,
                     c.log_likelihood - out.ml_log_likelihood,
-                    c.plausibility
+                    c.plausibility,
+                    1e3 * c.rms_distance
                 )?;
             }
             if out.created {

@@ -21,9 +21,10 @@
 //! `symmetric1` DTW as the trajectory fixture, local cost the squared position distance)
 //! to the one of median length, and every warped sample gets the reference's normalised
 //! time `s_i = i/(n−1)` (seed 001 §4.1.1). A single new demonstration (the incremental
-//! workflow of §6) gets its own normalised time `s(t_m) = (t_m − t_1)/(t_M − t_1)` (or
-//! `m/(M−1)` when the file has no `t` column), so that every existing guide and the new
-//! model `θ_ML` of eq. 36 are compared on the same data `ζ̃`, as §6.2 requires.
+//! workflow of §6) comes with its own normalised time `s(t_m) = (t_m − t_1)/(t_M − t_1)` (or
+//! `m/(M−1)` when the file has no `t` column, [`PathDemo::points`]); that is the phase of a
+//! guide it creates (`θ_ML`). Against an existing guide it is re-timed by DTW to that guide's
+//! phase ([`super::phase`]) before it is scored (eq. 36) or used to refine it (eq. 30–35).
 
 use std::path::Path;
 
@@ -347,29 +348,49 @@ pub fn align(demos: &[PathDemo]) -> Result<Vec<f64>> {
     }
     let lengths: Vec<usize> = demos.iter().map(|d| d.positions.len()).collect();
     let reference = &demos[reference_index(&lengths)].positions;
-    let n = reference.len();
-    let mut out = Vec::with_capacity(demos.len() * n * WIDTH);
+    let mut out = Vec::with_capacity(demos.len() * reference.len() * WIDTH);
     for d in demos {
-        let p = &d.positions;
-        let (_, path) = dtw(n, p.len(), None, |i, j| {
-            let a = Vector3::from(reference[i]);
-            (a - Vector3::from(p[j])).norm_squared()
-        })?;
-        for (i, (lo, hi)) in matched_ranges(&path, n).into_iter().enumerate() {
-            let mut m = Vector3::zeros();
-            for q in &p[lo..=hi] {
-                m += Vector3::from(*q);
-            }
-            m /= (hi - lo + 1) as f64;
-            out.extend_from_slice(m.as_slice());
-            out.push(if n > 1 {
-                i as f64 / (n - 1) as f64
-            } else {
-                0.0
-            });
-        }
+        out.extend(warp_onto(reference, &d.positions, None)?.rows);
     }
     Ok(out)
+}
+
+/// `p` warped onto `reference` by the `symmetric1` DTW on the squared position distance.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Warp {
+    /// One row `[x, y, z, s_i]` per reference index `i`, `s_i = i/(n−1)`: the mean of the
+    /// samples of `p` matched to `i`.
+    pub rows: Vec<f64>,
+    /// The warping path `(i, j)` from `(0, 0)` to `(n−1, m−1)`.
+    pub path: Vec<(usize, usize)>,
+    /// The total DTW cost (sum of squared distances along the path), m².
+    pub cost: f64,
+}
+
+/// Warps `p` onto `reference` (module doc) within the Sakoe–Chiba `band`, if any.
+///
+/// # Errors
+/// Those of [`dtw`] (empty sequences, a band without a path).
+pub(crate) fn warp_onto(reference: &[[f64; 3]], p: &[[f64; 3]], band: Option<f64>) -> Result<Warp> {
+    let n = reference.len();
+    let (cost, path) = dtw(n, p.len(), band, |i, j| {
+        (Vector3::from(reference[i]) - Vector3::from(p[j])).norm_squared()
+    })?;
+    let mut rows = Vec::with_capacity(n * WIDTH);
+    for (i, (lo, hi)) in matched_ranges(&path, n).into_iter().enumerate() {
+        let mut m = Vector3::zeros();
+        for q in &p[lo..=hi] {
+            m += Vector3::from(*q);
+        }
+        m /= (hi - lo + 1) as f64;
+        rows.extend_from_slice(m.as_slice());
+        rows.push(if n > 1 {
+            i as f64 / (n - 1) as f64
+        } else {
+            0.0
+        });
+    }
+    Ok(Warp { rows, path, cost })
 }
 
 #[cfg(test)]

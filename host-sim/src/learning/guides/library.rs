@@ -34,6 +34,7 @@ use shared::wire::messages::MAX_GUIDES;
 use super::cluster::{Candidate, Choice, decide};
 use super::gmr4::{GuideOptions, R4, WIDTH, check_guide};
 use super::incremental::{IncrementalReport, refine};
+use super::phase::{DEFAULT_BAND, align_to_guide, positions};
 use crate::learning::em::Gmm;
 use crate::learning::error::{LearnError, Result};
 use crate::learning::manifold::Euclidean;
@@ -492,9 +493,11 @@ impl Library {
     }
 
     /// The incremental workflow of seed 001 §6 (Fig. 9 right) for one new demonstration
-    /// `points` (rows `[x, y, z, s]`): the clustering decision of eq. 36–40 with threshold
-    /// `c`, then either the incremental EM (eq. 30–35) on the most plausible guide or `θ_ML`
-    /// stored as a new guide named `new_name` (default [`Library::fresh_name`]).
+    /// `points` (rows `[x, y, z, s]`, `s` its own normalised time): the clustering decision of
+    /// eq. 36–40 with threshold `c` (each guide scored at its DTW phase, [`decide`]), then
+    /// either the incremental EM (eq. 30–35) on the most plausible guide with the
+    /// demonstration at that guide's phase, or `θ_ML` stored as a new guide named `new_name`
+    /// (default [`Library::fresh_name`]).
     ///
     /// # Errors
     /// Those of [`decide`], [`refine`], [`Library::create`] and [`Library::update`].
@@ -517,7 +520,9 @@ impl Library {
         match d.choice {
             Choice::Refine { index } => {
                 let name = self.entries[index].file.name.clone();
-                let (gmm, samples, rep) = self.refine_guide_points(&name, points, opts)?;
+                let aligned = d.refine_points.as_deref().unwrap_or(points);
+                let e = &self.entries[index];
+                let (gmm, samples, rep) = refine(&e.gmm, e.file.current().samples, aligned, opts)?;
                 let version = self.update(&name, &gmm, samples, format!("refined with {note}"))?;
                 Ok(AddOutcome {
                     name,
@@ -543,10 +548,13 @@ impl Library {
         }
     }
 
-    /// The incremental EM of `name` with `points`, without storing it.
+    /// The incremental EM of `name` with the demonstration `points` (rows `[x, y, z, s]`;
+    /// only the positions are used) at the guide's phase: the positions DTW-aligned to the
+    /// guide's mean path and resampled on its phase grid ([`align_to_guide`]), as
+    /// [`Library::add_demonstration`] refines. Nothing is stored.
     ///
     /// # Errors
-    /// [`LearnError::UnknownGuide`] and those of [`refine`].
+    /// [`LearnError::UnknownGuide`], those of [`align_to_guide`] and of [`refine`].
     pub fn refine_guide_points(
         &self,
         name: &str,
@@ -554,7 +562,9 @@ impl Library {
         opts: &GuideOptions,
     ) -> Result<(Gmm<Euclidean>, u64, IncrementalReport)> {
         let e = self.get(name)?;
-        refine(&e.gmm, e.file.current().samples, points, opts)
+        super::gmr4::check_points(points)?;
+        let aligned = align_to_guide(&e.gmm, &positions(points), DEFAULT_BAND)?;
+        refine(&e.gmm, e.file.current().samples, &aligned.resampled, opts)
     }
 }
 

@@ -7,6 +7,7 @@
 //! - [`gmr4`]: one guide — fit, `f(s)`, `df/ds`, eq. 17 covariance, `GuideSample` table,
 //!   demonstration CSV reader and DTW alignment;
 //! - [`incremental`]: eq. 30–35 with the stop criterion eq. 29;
+//! - [`phase`]: a new demonstration at an existing guide's phase (DTW against its mean path);
 //! - [`cluster`]: eq. 36–40, refine-or-create;
 //! - [`library`]: the folder store and the incremental workflow;
 //! - [`demos`]: the pick-and-place layout and its simulated demonstrator;
@@ -18,6 +19,7 @@ pub mod demos;
 pub mod gmr4;
 pub mod incremental;
 pub mod library;
+pub mod phase;
 
 use crate::scenario::pick_place::PickPlaceLayout;
 use demos::{PathDemoConfig, demonstration};
