@@ -11,7 +11,7 @@ use std::process::Command;
 use host_sim::learning::LearnError;
 use host_sim::learning::em::Gmm;
 use host_sim::learning::guides::cluster::{Choice, Plausibility, decide};
-use host_sim::learning::guides::demos::{PathDemoConfig, demonstration};
+use host_sim::learning::guides::demos::{PathDemoConfig, TimeLawConfig, demonstration};
 use host_sim::learning::guides::gmr4::{
     self, GuideOptions, PathDemo, R4, decode_table, fit_guide, read_path_demo,
 };
@@ -120,18 +120,20 @@ fn cfg(samples: usize, seed: u64) -> PathDemoConfig {
 /// Measured (5 demonstrations × 500 samples per box, K = 10, C = 0.01): at most 4.8 mm and
 /// 0.011 nats. Bounds: 1 cm (the covariance floor; the demonstrator's via-point scatter is
 /// 6 mm per axis) and 0.1 nats per sample (the relative likelihood of eq. 36 between the two
-/// stays above e^-0.1 = 0.90, "very plausible").
+/// stays above e^-0.1 = 0.90, "very plausible"). The demonstrator keeps one time law here:
+/// both EMs get the same points at their own time, and what is compared is the EM; time laws
+/// that vary are the DTW phase's business (`tests/guide_recognition.rs`).
 #[test]
 fn incremental_em_stays_close_to_batch_em() {
     let layout = PickPlaceLayout::default();
     let opts = GuideOptions::default();
+    let steady = PathDemoConfig {
+        timing: TimeLawConfig::steady(),
+        ..cfg(500, 11)
+    };
     for bi in 0..3 {
         let demos: Vec<Vec<f64>> = (0..5)
-            .map(|i| {
-                demonstration(&layout, bi, &cfg(500, 11), i)
-                    .unwrap()
-                    .points()
-            })
+            .map(|i| demonstration(&layout, bi, &steady, i).unwrap().points())
             .collect();
         let all: Vec<f64> = demos.concat();
         let (batch, _) = fit_guide(&all, &opts).unwrap();

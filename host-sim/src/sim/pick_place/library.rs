@@ -109,14 +109,63 @@ pub(crate) fn personal_library(
                 &GuideOptions::default(),
                 cluster::DEFAULT_THRESHOLD,
             )?;
+            let best = o
+                .candidates
+                .iter()
+                .map(|(n, c)| (c.relative, n.as_str()))
+                .max_by(|a, b| a.0.total_cmp(&b.0));
             decisions.push(format!(
-                "{}: {} {} (v{})",
+                "{}: {} {} (v{}){}",
                 d.name,
                 if o.created { "created" } else { "refined" },
                 o.name,
-                o.version
+                o.version,
+                best.map_or_else(String::new, |(r, n)| format!(", best {n} L^ {r:.3}"))
             ));
         }
     }
     tables_of(&lib, dir, decisions)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The simulated user's demonstrations vary their time law (warps, pauses, ±30 %
+    /// duration): every further demonstration of a box refines that box's guide (same path,
+    /// another speed) and the first one of each box creates a guide although the other boxes'
+    /// guides exist (another path). The user's via scatter is the expert's 6 mm here, so that
+    /// what differs between demonstrations of a box is the time law; with the default novice
+    /// scatter of 12 mm the shapes themselves differ by about 2 cm and a box's second
+    /// demonstration scores L^ 0.2–0.6 against its first, around c = 1/3, with a varying time
+    /// law as with a steady one (docs/guides.md).
+    #[test]
+    fn personal_library_refines_same_box_and_creates_per_box() {
+        let tmp = tempfile::tempdir().unwrap();
+        let opts = PickPlaceOptions {
+            personal_demos_per_box: 3,
+            personal_via_sd: 0.006,
+            demo_samples: 600,
+            ..PickPlaceOptions::default()
+        };
+        for seed in 0..4 {
+            let up = personal_library(&tmp.path().join(format!("s{seed}")), seed, &opts).unwrap();
+            eprintln!("seed {seed}: {:?}", up.decisions);
+            assert_eq!(up.names, ["blue", "brown", "black"], "{:?}", up.decisions);
+            for b in ["blue", "brown", "black"] {
+                let want = [
+                    format!("{b}-0: created {b} (v0)"),
+                    format!("{b}-1: refined {b} (v1)"),
+                    format!("{b}-2: refined {b} (v2)"),
+                ];
+                for w in &want {
+                    assert!(
+                        up.decisions.iter().any(|d| d.starts_with(w.as_str())),
+                        "seed {seed}: {w} not in {:?}",
+                        up.decisions
+                    );
+                }
+            }
+        }
+    }
 }
