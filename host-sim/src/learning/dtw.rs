@@ -91,20 +91,34 @@ pub(crate) fn dtw(
     };
     let mut acc = vec![f64::INFINITY; offset[n]];
     for i in 0..n {
-        for j in lo[i]..hi[i] {
+        // Row by row on slices: the previous row (diagonal and vertical predecessors) and
+        // the running left neighbour, without per-cell band lookups.
+        let (done, rest) = acc.split_at_mut(offset[i]);
+        let row = &mut rest[..hi[i] - lo[i]];
+        let prev: &[f64] = if i > 0 { &done[offset[i - 1]..] } else { &[] };
+        let prev_lo = if i > 0 { lo[i - 1] } else { 0 };
+        let above = |j: usize| {
+            j.checked_sub(prev_lo)
+                .and_then(|k| prev.get(k))
+                .copied()
+                .unwrap_or(f64::INFINITY)
+        };
+        let mut left = f64::INFINITY;
+        for (k, j) in (lo[i]..hi[i]).enumerate() {
             let c = cost(i, j);
             if c.is_nan() {
                 return Err(LearnError::InvalidParameter(format!(
                     "DTW local cost is NaN at ({i}, {j})"
                 )));
             }
-            let prev = if i == 0 && j == 0 {
+            let best = if i == 0 && j == 0 {
                 0.0
             } else {
-                let (diag, up, left) = grid.predecessors(&acc, i, j);
-                diag.min(up).min(left)
+                let diag = j.checked_sub(1).map_or(f64::INFINITY, above);
+                diag.min(above(j)).min(left)
             };
-            acc[offset[i] + j - lo[i]] = c + prev;
+            left = c + best;
+            row[k] = left;
         }
     }
     let total = grid.at(&acc, Some(n - 1), Some(m - 1));

@@ -374,7 +374,8 @@ pub(crate) struct Warp {
 pub(crate) fn warp_onto(reference: &[[f64; 3]], p: &[[f64; 3]], band: Option<f64>) -> Result<Warp> {
     let n = reference.len();
     let (cost, path) = dtw(n, p.len(), band, |i, j| {
-        (Vector3::from(reference[i]) - Vector3::from(p[j])).norm_squared()
+        let (a, b) = (reference[i], p[j]);
+        (a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)
     })?;
     let mut rows = Vec::with_capacity(n * WIDTH);
     for (i, (lo, hi)) in matched_ranges(&path, n).into_iter().enumerate() {
