@@ -115,16 +115,24 @@ fn hausdorff(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     one(a, b).max(one(b, a))
 }
 
+/// Three seeds: time laws, scatter and the order of the 28 demonstrations all differ.
 #[test]
 fn one_guide_per_family_whatever_the_time_law() {
+    for seed in [18, 19, 20] {
+        eprintln!("== seed {seed}");
+        recognise(seed);
+    }
+}
+
+fn recognise(seed: u64) {
     let fams = families();
-    let mut rng = ChaCha8Rng::seed_from_u64(18);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let mut demos: Vec<(usize, PathDemo)> = Vec::new();
     for (f, (name, route)) in fams.iter().enumerate() {
         let mut gammas = GAMMAS;
         gammas.shuffle(&mut rng);
         for (k, g) in gammas.iter().enumerate() {
-            let stream = 1000 * f as u64 + k as u64;
+            let stream = 1_000_000 * seed + 1000 * f as u64 + k as u64;
             let d = demonstrate(route, &human(*g, 600), stream, format!("{name}-{k}")).unwrap();
             demos.push((f, d));
         }
