@@ -186,8 +186,9 @@ fn recognise(seed: u64) {
             refinements += 1;
             min_refine_best = min_refine_best.min(best);
             max_refine_second = max_refine_second.max(second);
-            if second > 0.0 {
-                min_margin = min_margin.min(best / second);
+            if let Some(m) = out.margin {
+                assert!((m - best / second).abs() <= 1e-9 * m || second == 0.0);
+                min_margin = min_margin.min(m);
             }
             if own_best.is_some_and(|r| r <= c) {
                 own_time_failures += 1;

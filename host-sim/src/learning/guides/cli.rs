@@ -196,6 +196,9 @@ pub fn guides(a: GuidesArgs) -> anyhow::Result<()> {
                     1e3 * c.rms_distance
                 )?;
             }
+            if let Some(m) = out.margin.filter(|m| m.is_finite()) {
+                crate::outln!("  margin best / second-best relative likelihood: {m:.3e}")?;
+            }
             if out.created {
                 crate::outln!(
                     "created guide {} (no relative likelihood > {threshold:.4}) in {:.2?}",

@@ -284,6 +284,8 @@ pub struct AddOutcome {
     pub ml_log_likelihood: f64,
     /// The incremental EM's history, when a guide was refined.
     pub refinement: Option<IncrementalReport>,
+    /// Best over second-best relative likelihood ([`super::cluster::Decision::margin`]).
+    pub margin: Option<f64>,
 }
 
 impl Library {
@@ -517,10 +519,14 @@ impl Library {
             .map(|c2| (self.entries[c2.index].file.name.clone(), c2.clone()))
             .collect();
         let m_new = (points.len() / WIDTH) as u64;
+        let margin = d.margin();
         match d.choice {
             Choice::Refine { index } => {
                 let name = self.entries[index].file.name.clone();
-                let aligned = d.refine_points.as_deref().unwrap_or(points);
+                // `decide` resamples the demonstration at the chosen guide's phase.
+                let aligned = d.refine_points.as_deref().ok_or_else(|| {
+                    LearnError::InvalidParameter("refine decision without aligned data".into())
+                })?;
                 let e = &self.entries[index];
                 let (gmm, samples, rep) = refine(&e.gmm, e.file.current().samples, aligned, opts)?;
                 let version = self.update(&name, &gmm, samples, format!("refined with {note}"))?;
@@ -531,6 +537,7 @@ impl Library {
                     candidates,
                     ml_log_likelihood: d.ml_log_likelihood,
                     refinement: Some(rep),
+                    margin,
                 })
             }
             Choice::Create => {
@@ -543,6 +550,7 @@ impl Library {
                     candidates,
                     ml_log_likelihood: d.ml_log_likelihood,
                     refinement: None,
+                    margin,
                 })
             }
         }
