@@ -245,6 +245,15 @@ fn up(p: Vector3<f64>, dz: f64) -> Vector3<f64> {
 }
 
 impl ComanipOperator {
+    /// Who the operator is: their via-point bias (their idea of the route) and their speed
+    /// factor, the first draws of their stream. [`ComanipOperator::new`] draws them the same
+    /// way, so a personal guide library can be demonstrated with that operator's own bias.
+    pub fn identity(p: &ComanipParams, rng: &mut impl Rng) -> (Vector3<f64>, f64) {
+        let bias = gauss3(rng, p.bias_sd);
+        let speed = rng.gen_range(p.speed[0]..=p.speed[1].max(p.speed[0]));
+        (bias, speed)
+    }
+
     /// A seeded operator at TCP position `x0`, who places the discs in `order` (indices into
     /// `layout.discs`).
     pub fn new(
@@ -254,8 +263,7 @@ impl ComanipOperator {
         x0: Vector3<f64>,
         rng: &mut impl Rng,
     ) -> Self {
-        let bias = gauss3(rng, p.bias_sd);
-        let speed = rng.gen_range(p.speed[0]..=p.speed[1].max(p.speed[0]));
+        let (bias, speed) = Self::identity(&p, rng);
         let mut op = Self {
             p,
             layout,

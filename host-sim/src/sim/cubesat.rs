@@ -13,7 +13,7 @@
 
 use anyhow::Context;
 use nalgebra::{Matrix6, UnitQuaternion, Vector3, Vector6};
-use rand::{Rng, SeedableRng};
+use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 use shared::Pose;
 use shared::config::Config;
@@ -35,6 +35,7 @@ use super::options::{Fixtures, Mode, RunOptions};
 use super::plots::Sample;
 use super::report::{FixturesEnabled, JamRecord, TrialReport};
 use super::sources::{Expert, VisionSource};
+use super::streams::{self, Stream};
 use crate::scenario::cubesat::{self, Connector};
 
 /// The joint configurations a trial starts from.
@@ -98,7 +99,10 @@ fn trajectory_share(
 
 /// The world of one CubeSat trial.
 struct World<'a> {
-    rng: ChaCha8Rng,
+    /// The operator's stream (`sim::streams`).
+    operator_rng: ChaCha8Rng,
+    /// The camera's stream.
+    camera_rng: ChaCha8Rng,
     fwf: FirmwareFrames,
     cfg: &'a Config,
     target: Connector,
@@ -133,7 +137,7 @@ impl Scenario for World<'_> {
             return Ok(());
         }
         let (x_remote, _) = arms[0].tcp();
-        self.experts = v.step(&x_remote, tick.t, &mut self.rng)?;
+        self.experts = v.step(&x_remote, tick.t, &mut self.camera_rng)?;
         for (seq, e) in self.experts.iter().enumerate() {
             link.send(&Message::VisionExpert(VisionExpert {
                 id: e.id,
@@ -163,8 +167,9 @@ impl Scenario for World<'_> {
             handle: x_in,
             handle_twist: v_in,
             inserted: self.outcome.is_some(),
+            guidance: fb.force_vf,
         };
-        let w_hand = self.operator.step(&obs, period, &mut self.rng);
+        let w_hand = self.operator.step(&obs, period, &mut self.operator_rng);
         // One definition of the contact force for the report and the plot: `|f|` of the
         // backplane's wrench on the TCP.
         let mut contact_force = 0.0f64;
@@ -275,12 +280,13 @@ pub(crate) fn trial(
     table_samples: Option<&[TrajectorySample]>,
     names: &SourceNames,
 ) -> anyhow::Result<TrialOut> {
-    let mut rng = ChaCha8Rng::seed_from_u64(id.seed);
+    let mut scene_rng = streams::rng(id.seed, Stream::Scene);
+    let mut operator_rng = streams::rng(id.seed, Stream::Operator);
     let target = cubesat::connector(opts.target)
         .with_context(|| format!("no connector {} in the scenario", opts.target))?;
     let period = 1.0 / opts.rate_hz;
     let reg = Pose::identity();
-    let yaw0 = rng.gen_range(-opts.operator.initial_yaw..=opts.operator.initial_yaw);
+    let yaw0 = scene_rng.gen_range(-opts.operator.initial_yaw..=opts.operator.initial_yaw);
     let fwf = opts.firmware_frames;
     let start = start_configuration(yaw0, &reg, &fwf)?;
     let mut arms = [
@@ -292,7 +298,14 @@ pub(crate) fn trial(
     } else {
         None
     };
-    let operator = Operator::new(opts.operator, reg, target, lead, arms[1].tcp().0, &mut rng);
+    let operator = Operator::new(
+        opts.operator,
+        reg,
+        target,
+        lead,
+        arms[1].tcp().0,
+        &mut operator_rng,
+    );
 
     let enable = opts.fixtures.enable();
     let cfg = Config {
@@ -325,7 +338,8 @@ pub(crate) fn trial(
 
     let mut vision = opts.vision_source.take();
     let mut world = World {
-        rng,
+        operator_rng,
+        camera_rng: streams::rng(id.seed, Stream::Perception),
         fwf,
         cfg: &cfg,
         target,

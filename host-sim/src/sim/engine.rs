@@ -80,6 +80,8 @@ pub(crate) struct Tick {
 pub(crate) struct Feedback {
     /// `|f_VF|` of the latest telemetry (N).
     pub(crate) f_vf: f64,
+    /// The force of the latest telemetry's fused fixture wrench, remote base frame (N).
+    pub(crate) force_vf: Vector3<f64>,
     /// Largest `|f_VF|` so far (N).
     pub(crate) max_vf: f64,
 }
@@ -87,12 +89,12 @@ pub(crate) struct Feedback {
 impl Feedback {
     fn take(&mut self, m: &Message) {
         if let Message::Telemetry(t) = m {
-            self.f_vf = Vector3::new(
+            self.force_vf = Vector3::new(
                 f64::from(t.wrench[0]),
                 f64::from(t.wrench[1]),
                 f64::from(t.wrench[2]),
-            )
-            .norm();
+            );
+            self.f_vf = self.force_vf.norm();
             self.max_vf = self.max_vf.max(self.f_vf);
         }
     }

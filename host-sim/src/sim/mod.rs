@@ -9,6 +9,7 @@
 //! | [`operator`] | the human holding the input device: intent, reaching, tremor, hand impedance |
 //! | [`arm_node`] | an arm's drives as a CAN node: joint states out, torque commands in |
 //! | [`sources`] | where vision experts and the trajectory table come from (trait + file sources) |
+//! | [`streams`] | common random numbers: one seeded stream per subsystem of a trial |
 //! | [`report`] | `report.json`: per-trial and aggregate figures, the loop/bus/firmware figures every scenario reports |
 //! | [`plots`] | path, force and gating-weight plots |
 //! | [`options`] | what a run is told: firmware, bus, condition, limits |
@@ -42,4 +43,5 @@ pub mod plots;
 pub mod report;
 pub mod runner;
 pub mod sources;
+pub mod streams;
 mod watch;

@@ -22,16 +22,31 @@
 //! per-attempt error: they see through cameras), descend, press harder when blocked, and when
 //! still stuck retreat, re-estimate (halving their error) and try again.
 //!
-//! **Feeling the guidance.** A felt force larger than [`OperatorParams::f_trust`] makes the
-//! operator trust the guidance (its part that agrees with what they see, below): their
-//! planned corrections shrink in proportion, so they let the
+//! **Feeling the guidance.** The hand feels one force, the sum of the coupling (the remote
+//! arm's lag and the contact, reflected) and the fixtures. A person does not count all of it
+//! as guidance: the part their own movement causes is predicted by an internal forward model
+//! of the device from the motor command (efference copy; Wolpert, Ghahramani & Jordan 1995;
+//! Kawato 1999) and perceived attenuated (Blakemore, Wolpert & Frith 1998; Shergill et al.
+//! 2003), and a contact they see on the cameras explains itself. What is left, and what they
+//! attribute to "the system pushing me", is the fixture wrench; the model takes it as the
+//! telemetry reports it ([`Observation::guidance`]), so friction, contact and coupling lag
+//! never count, and without fixtures it is zero. A lateral guidance force larger than
+//! [`OperatorParams::f_trust`] makes the operator trust it (its part that agrees with what
+//! they see, below): their planned corrections shrink in proportion, so they let the
 //! fixture finish the alignment instead of fighting it towards their own biased estimate. They
 //! also *yield* to it: laterally and in yaw their intent follows the handle where the guidance
 //! moved it, at the rate `trust / τ_yield` (a hand that gives way to a force it trusts, instead
-//! of a spring anchored at the operator's own estimate) — but only to guidance that agrees
+//! of a spring anchored at the operator's own estimate; reliance on an aid grows with its
+//! perceived agreement, Lee & See 2004) — but only to guidance that agrees
 //! with what they see: within [`OperatorParams::yield_radius`] of the connector they intend
 //! any lateral force, farther away only one with a component towards it. Guidance towards a
-//! neighbour is resisted with full corrections.
+//! neighbour is resisted with full corrections. `f_trust` = 3 N is several times the
+//! hand's force detection threshold (≈ 0.3–0.5 N; the JND of force is ≈ 7–10 %, Jones 1989;
+//! Pang, Tan & Durlach 1991).
+//!
+//! **Calibration.** The parameters below were set while the model was developed, on the
+//! training seeds 0–1999 only (`docs/simulator.md`, "Operator model: training and held-out
+//! seeds"); they are frozen, and campaigns report on seeds from 2000 on.
 //!
 //! Everything random comes from the caller's seeded RNG: a trial is reproducible.
 
@@ -217,6 +232,10 @@ pub struct Observation {
     pub handle_twist: Vector6<f64>,
     /// The remote TCP is fully inserted.
     pub inserted: bool,
+    /// The guidance the operator attributes to the fixtures: the force of the fused fixture
+    /// wrench the latest telemetry reports, remote frame (module doc, "Feeling the
+    /// guidance"). Zero without fixtures.
+    pub guidance: Vector3<f64>,
 }
 
 /// The simulated operator.
@@ -267,7 +286,10 @@ impl Operator {
         handle: Pose<f64>,
         rng: &mut R,
     ) -> Self {
-        let lead = lead.filter(|_| rng.gen_bool(p.p_follow_trajectory.clamp(0.0, 1.0)));
+        // Drawn whether or not a fixture leads anywhere: the same seed is the same operator
+        // in every condition (common random numbers, `sim::streams`).
+        let follows = rng.gen_bool(p.p_follow_trajectory.clamp(0.0, 1.0));
+        let lead = lead.filter(|_| follows);
         let switch_z = cubesat::BOARD_CENTRE[2] + uniform(rng, p.switch_height);
         let mut tremor = [(0.0, 0.0, Vector3::zeros()); 2];
         for t in &mut tremor {
@@ -447,12 +469,12 @@ impl Operator {
         // trajectory fixture's lead, a neighbour's vision expert) is fought, not trusted.
         let c = self.estimated_contact().position - o.remote.position;
         let c_lat = Vector3::new(c.x, c.y, 0.0);
-        let felt = self.reg.orientation * Vector3::new(self.felt[0], self.felt[1], self.felt[2]);
-        let f_lat = (felt.x * felt.x + felt.y * felt.y).sqrt();
+        let g = o.guidance;
+        let f_lat = (g.x * g.x + g.y * g.y).sqrt();
         let f_agree = if c_lat.norm() < self.p.yield_radius {
             f_lat
         } else {
-            felt.dot(&c_lat.normalize()).max(0.0)
+            Vector3::new(g.x, g.y, 0.0).dot(&c_lat.normalize()).max(0.0)
         };
         if matches!(self.phase, Phase::Align | Phase::Descend) && f_agree > 0.0 {
             // They give way only to guidance that agrees with what they see.
@@ -476,7 +498,7 @@ impl Operator {
             k[j] * e[i] + d[j] * dv[i]
         });
         self.felt = -w;
-        // Trust grows with the agreeing part of the felt lateral force (low-pass, ~0.3 s).
+        // Trust grows with the agreeing part of the lateral guidance (low-pass, ~0.3 s).
         let target_trust = (f_agree / self.p.f_trust).min(0.9);
         self.trust += (target_trust - self.trust) * (dt / 0.3).min(1.0);
         w
@@ -594,6 +616,9 @@ impl Operator {
         }
     }
 }
+
+mod variant;
+pub use variant::OperatorVariant;
 
 #[cfg(test)]
 mod tests;

@@ -18,6 +18,7 @@ fn drive(
     let dt = 1e-3;
     let floor = cubesat::connector('F').unwrap().contact().position.z - 1e-3;
     let mut v = Vector6::zeros();
+    let mut guidance = Vector3::zeros();
     for k in 0..ticks {
         let o = Observation {
             t: k as f64 * dt,
@@ -25,9 +26,11 @@ fn drive(
             handle: *handle,
             handle_twist: v,
             inserted: false,
+            guidance,
         };
         let mut load = op.step(&o, dt, rng);
         let f = field(op, handle, &v);
+        guidance = f;
         load[0] += f.x;
         load[1] += f.y;
         load[2] += f.z;
@@ -172,6 +175,7 @@ fn seeded_runs_repeat() {
                 handle: h,
                 handle_twist: Vector6::zeros(),
                 inserted: false,
+                guidance: Vector3::zeros(),
             };
             out.push(op.step(&o, 1e-3, &mut rng));
         }
@@ -179,4 +183,78 @@ fn seeded_runs_repeat() {
     };
     assert_eq!(run(11), run(11));
     assert_ne!(run(11), run(12));
+}
+
+/// Common random numbers (`sim::streams`): the operator of seed `s` in two conditions. Both
+/// feel no guidance until `t_guided`, after which one of them feels a pull towards F; the
+/// guided one's camera draws from its own stream throughout. The hand wrenches are
+/// bit-identical until the guidance starts, and the events too; then they differ. An
+/// operator told about a trajectory lead they will not follow (`p_follow_trajectory = 0`)
+/// is the same operator as one without a lead: the coin is drawn either way.
+#[test]
+fn same_seed_is_the_same_operator_until_the_guidance_differs() {
+    use crate::sim::streams::{self, Stream};
+    use rand::RngCore;
+    let f = cubesat::connector('F').unwrap();
+    let p = OperatorParams {
+        p_follow_trajectory: 0.0,
+        ..OperatorParams::default()
+    };
+    let t_guided = 4.0;
+    let run = |seed: u64, lead: Option<Connector>, guided: bool| {
+        let mut rng = streams::rng(seed, Stream::Operator);
+        let mut camera = streams::rng(seed, Stream::Perception);
+        let mut handle = cubesat::start_pose();
+        let mut op = Operator::new(p, Pose::identity(), f, lead, handle, &mut rng);
+        let mut wrenches = Vec::new();
+        let (dt, mut v, mut guidance) = (1e-3, Vector6::zeros(), Vector3::zeros());
+        for k in 0..8000 {
+            let t = k as f64 * dt;
+            if guided && k % 33 == 0 {
+                camera.next_u64();
+            }
+            let o = Observation {
+                t,
+                remote: handle,
+                handle,
+                handle_twist: v,
+                inserted: false,
+                guidance,
+            };
+            let mut load = op.step(&o, dt, &mut rng);
+            wrenches.push((t, load));
+            if guided && t >= t_guided {
+                let mut to_f = f.contact().position - handle.position;
+                to_f.z = 0.0;
+                guidance = to_f.normalize() * 3.0;
+                load[0] += guidance.x;
+                load[1] += guidance.y;
+            }
+            v += (load - v * 10.0) * (dt / 2.0);
+            handle = handle.exp(&(v * dt));
+        }
+        (wrenches, op.events().to_vec())
+    };
+    for seed in 0..4 {
+        let (a, ea) = run(seed, None, false);
+        let (b, eb) = run(seed, None, true);
+        let before = a.iter().take_while(|(t, _)| *t <= t_guided).count();
+        assert!(before > 3000);
+        assert_eq!(a[..before], b[..before], "seed {seed}");
+        assert_ne!(
+            a[before..],
+            b[before..],
+            "seed {seed}: guidance changed nothing"
+        );
+        let early = |e: &[OperatorEvent]| {
+            e.iter()
+                .filter(|e| e.t <= t_guided)
+                .map(|e| format!("{e:?}"))
+                .collect::<Vec<_>>()
+        };
+        assert!(early(&ea).len() >= 2, "seed {seed}: {ea:?}");
+        assert_eq!(early(&ea), early(&eb), "seed {seed}");
+        let (c, _) = run(seed, cubesat::connector('E'), false);
+        assert_eq!(a, c, "seed {seed}: an unfollowed lead changed the operator");
+    }
 }

@@ -4,7 +4,6 @@
 
 use anyhow::Context;
 use nalgebra::Vector3;
-use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use shared::Pose;
 use shared::config::{Config, FixtureEnable, GuideWeighting};
@@ -24,6 +23,7 @@ use crate::sim::engine::{Feedback, Flow, Scenario, Tick, TrialId, run_trial, sta
 use crate::sim::frames::{FirmwareFrames, to_f32};
 use crate::sim::ik::{self, IkOptions};
 use crate::sim::link::Link;
+use crate::sim::streams::{self, Stream};
 
 /// One row of the guide-weight record.
 pub(super) struct WeightRow {
@@ -155,7 +155,7 @@ pub(super) fn trial(
     guides: Option<&GuideUpload>,
 ) -> anyhow::Result<TrialOut> {
     let ro = &opts.run;
-    let mut rng = ChaCha8Rng::seed_from_u64(id.seed);
+    let mut rng = streams::rng(id.seed, Stream::Operator);
     let layout = PickPlaceLayout::default();
     let period = 1.0 / ro.rate_hz;
     let q0 = start_configuration(&layout)?;
