@@ -4,6 +4,7 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, bail};
+use nalgebra::Vector3;
 
 use super::{PickPlaceOptions, TABLE_SAMPLES};
 use crate::learning::guides::demos::{PathDemoConfig, demonstration};
@@ -11,6 +12,8 @@ use crate::learning::guides::gmr4::{self, GuideOptions};
 use crate::learning::guides::library::Library;
 use crate::learning::guides::{cluster, init_default};
 use crate::scenario::pick_place::PickPlaceLayout;
+use crate::sim::comanip_operator::ComanipOperator;
+use crate::sim::streams::{self, Stream};
 
 /// A library to upload: its guides' names and table bytes, and where it is stored.
 #[derive(Debug, Clone)]
@@ -77,10 +80,13 @@ pub(crate) fn default_library(dir: &Path, opts: &PickPlaceOptions) -> anyhow::Re
     tables_of(&lib, dir, Vec::new())
 }
 
-/// The personal library of the user with `seed` (seed 001 §7.1 `tr`, `pp3`) in `dir`
-/// (recreated): their demonstrations, box by box, each handed to
-/// `Library::add_demonstration` (incremental clustering, eq. (36)–(40), threshold `c = 1/3`);
-/// a new guide is named after its box when that name is free.
+/// The personal library of the operator of trial `seed` (seed 001 §7.1 `tr`, `pp3`) in `dir`
+/// (recreated): that operator's own demonstrations, box by box, over the via points shifted
+/// by their bias (the same draw as the operator's in the trial, [`ComanipOperator::identity`])
+/// with their scatter, each handed to `Library::add_demonstration` (incremental clustering,
+/// eq. (36)–(40), threshold `c = 1/3`); a new guide is named after its box when that name is
+/// free. The demonstrations' own noise and time laws come from the trial's demonstration
+/// stream, so the trial's operator stream is not touched.
 ///
 /// # Errors
 /// Library and learning errors.
@@ -91,16 +97,18 @@ pub(crate) fn personal_library(
 ) -> anyhow::Result<GuideUpload> {
     let mut lib = fresh_folder(dir)?;
     let layout = PickPlaceLayout::default();
+    let (bias, _) =
+        ComanipOperator::identity(&opts.operator, &mut streams::rng(seed, Stream::Operator));
     let cfg = PathDemoConfig {
         samples: opts.demo_samples,
         via_sd: opts.personal_via_sd,
-        seed: seed ^ 0x5EED_0001,
+        seed: streams::seed_of(seed, Stream::Demonstrations),
         ..PathDemoConfig::default()
     };
     let mut decisions = Vec::new();
     for (bi, b) in layout.boxes.iter().enumerate() {
         for i in 0..opts.personal_demos_per_box.max(1) {
-            let d = demonstration(&layout, bi, &cfg, i)?;
+            let d = demonstration(&biased(&layout, bias), bi, &cfg, i)?;
             let name = lib.get(b.name).is_err().then_some(b.name);
             let o = lib.add_demonstration(
                 &d.points(),
@@ -125,6 +133,17 @@ pub(crate) fn personal_library(
         }
     }
     tables_of(&lib, dir, decisions)
+}
+
+/// `layout` with every box's via points moved by `bias` (how one operator remembers the routes).
+fn biased(layout: &PickPlaceLayout, bias: Vector3<f64>) -> PickPlaceLayout {
+    let mut l = layout.clone();
+    for b in &mut l.boxes {
+        for v in &mut b.via {
+            *v = (Vector3::from(*v) + bias).into();
+        }
+    }
+    l
 }
 
 #[cfg(test)]
@@ -167,5 +186,58 @@ mod tests {
                 }
             }
         }
+    }
+
+    /// "Personal" means that operator's guides: each box's guide passes closer to the via
+    /// points as that operator remembers them (shifted by their bias, as in their trials)
+    /// than to the nominal ones the expert's default guides follow.
+    #[test]
+    fn personal_guides_follow_their_operators_bias() {
+        let tmp = tempfile::tempdir().unwrap();
+        let opts = PickPlaceOptions {
+            demo_samples: 600,
+            ..PickPlaceOptions::default()
+        };
+        let layout = PickPlaceLayout::default();
+        let (mut closer, mut total, mut own_sum, mut nominal_sum) = (0, 0, 0.0, 0.0);
+        for seed in 0..8u64 {
+            let up = personal_library(&tmp.path().join(format!("s{seed}")), seed, &opts).unwrap();
+            let (bias, _) = ComanipOperator::identity(
+                &opts.operator,
+                &mut streams::rng(seed, Stream::Operator),
+            );
+            let lib = Library::open(&up.folder).unwrap();
+            for b in &layout.boxes {
+                let Ok(e) = lib.get(b.name) else { continue };
+                let path: Vec<Vector3<f64>> = (0..=200)
+                    .map(|i| gmr4::mean(&e.gmm, f64::from(i) / 200.0).unwrap())
+                    .collect();
+                let dist = |p: Vector3<f64>| {
+                    path.iter()
+                        .map(|q| (q - p).norm())
+                        .fold(f64::INFINITY, f64::min)
+                };
+                let own: f64 = b.via.iter().map(|v| dist(Vector3::from(*v) + bias)).sum();
+                let nominal: f64 = b.via.iter().map(|v| dist(Vector3::from(*v))).sum();
+                eprintln!(
+                    "seed {seed} {}: |bias| {:.1} mm, own {:.1} mm, nominal {:.1} mm",
+                    b.name,
+                    bias.norm() * 1e3,
+                    own * 1e3,
+                    nominal * 1e3
+                );
+                closer += usize::from(own < nominal);
+                total += 1;
+                own_sum += own;
+                nominal_sum += nominal;
+            }
+        }
+        // The user's own scatter (12 mm per via point and demonstration, two demonstrations
+        // per box) is as large as their bias, so single boxes can go either way.
+        assert!(
+            total >= 20 && closer * 4 >= total * 3,
+            "{closer} of {total}"
+        );
+        assert!(own_sum < 0.8 * nominal_sum, "{own_sum} vs {nominal_sum}");
     }
 }
