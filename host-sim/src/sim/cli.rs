@@ -9,8 +9,13 @@ use super::pick_place::{self, GuideSet, PickPlaceOptions};
 use shared_host::any::BusSpec;
 
 use super::frames::FirmwareFrames;
+use super::operator::{OperatorParams, OperatorVariant};
 use super::options::{self, FirmwareLaunch, Fixtures, Mode, RunKey, RunOptions};
+use super::pick_place::PickPlaceReport;
+use super::report::RunReport;
 use super::runner;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
 
 /// Arguments of `host-sim run`.
 #[derive(Debug, Args)]
@@ -117,6 +122,13 @@ pub struct RunArgs {
     /// Do not draw a progress bar.
     #[arg(long)]
     pub quiet: bool,
+    /// The simulated operator (CubeSat): the calibrated one, or a variant for a sensitivity
+    /// analysis (`baseline`, `no-trust`, `noise-half`, `noise-double`, `slow`, `fast`).
+    #[arg(long, default_value = "baseline", value_parser = OperatorVariant::parse)]
+    pub operator_variant: OperatorVariant,
+    /// Write only `report.json`: no `bus.log`, traces or plots of the first trial.
+    #[arg(long)]
+    pub no_artifacts: bool,
 }
 
 /// The slowest control rate the firmware's envelope accepts: its longest period is 10 ms.
@@ -318,6 +330,8 @@ impl RunArgs {
                 FirmwareTcp::Flange => FirmwareFrames::default(),
                 FirmwareTcp::Tool => FirmwareFrames::sim_tools(),
             },
+            operator: self.operator_variant.apply(OperatorParams::default()),
+            artifacts: !self.no_artifacts,
             ..RunOptions::default()
         };
         if slow_link {
@@ -327,12 +341,20 @@ impl RunArgs {
     }
 }
 
-/// Runs `host-sim run`: the trials, the report, the summary on stdout.
+/// What a run produced, per scenario.
+pub(crate) enum Ran {
+    /// The CubeSat insertion.
+    Cubesat(RunReport),
+    /// Pick-and-place.
+    PickPlace(PickPlaceReport),
+}
+
+/// Runs the trials `args` describe (Ctrl-C / SIGTERM: `stop`) and writes `report.json`.
 ///
 /// # Errors
 /// Setup failures (no firmware, no bus, rejected uploads) and I/O errors; a failed insertion
 /// is a result, not an error.
-pub fn run(args: RunArgs) -> anyhow::Result<()> {
+pub(crate) fn run_report(args: RunArgs, stop: Arc<AtomicBool>) -> anyhow::Result<Ran> {
     if args.scenario == ScenarioArg::PickPlace {
         let guides = match args.guides {
             GuidesArg::None => GuideSet::None,
@@ -344,22 +366,43 @@ pub fn run(args: RunArgs) -> anyhow::Result<()> {
             WeightingArg::Soft => GuideWeighting::Soft,
         };
         let mut opts = PickPlaceOptions {
-            run: args.options()?,
+            run: RunOptions {
+                stop,
+                ..args.options()?
+            },
             guides,
             weighting,
             ..PickPlaceOptions::default()
         };
-        let report = pick_place::run(&mut opts)?;
-        crate::outln!("{}", report.summary())?;
-        if let Some(why) = &report.aborted {
-            anyhow::bail!("run aborted: {why}");
-        }
-        return Ok(());
+        return Ok(Ran::PickPlace(pick_place::run(&mut opts)?));
     }
-    let mut opts = args.options()?;
-    let report = runner::run(&mut opts)?;
-    crate::outln!("{}", report.summary())?;
-    if let Some(why) = &report.aborted {
+    let mut opts = RunOptions {
+        stop,
+        ..args.options()?
+    };
+    Ok(Ran::Cubesat(runner::run(&mut opts)?))
+}
+
+/// Runs `host-sim run`: the trials, the report, the summary on stdout.
+///
+/// # Errors
+/// Setup failures (no firmware, no bus, rejected uploads) and I/O errors; a failed insertion
+/// is a result, not an error.
+pub fn run(args: RunArgs) -> anyhow::Result<()> {
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, stop.clone())?;
+    signal_hook::flag::register(signal_hook::consts::SIGTERM, stop.clone())?;
+    let aborted = match run_report(args, stop)? {
+        Ran::PickPlace(report) => {
+            crate::outln!("{}", report.summary())?;
+            report.aborted
+        }
+        Ran::Cubesat(report) => {
+            crate::outln!("{}", report.summary())?;
+            report.aborted
+        }
+    };
+    if let Some(why) = &aborted {
         anyhow::bail!("run aborted: {why}");
     }
     Ok(())

@@ -2,6 +2,8 @@
 //! ([`crate::perception`]), and the trajectory table learned from simulated demonstrations
 //! ([`crate::learning::cubesat`]). `host-sim run` uses these unless files are given.
 
+use std::sync::Mutex;
+
 use rand_chacha::ChaCha8Rng;
 use shared::Pose;
 use shared::wire::table::TrajectorySample;
@@ -86,11 +88,23 @@ impl TrajectorySource for LearnedTrajectory {
 
     fn table(&mut self, _seed: u64) -> anyhow::Result<Vec<TrajectorySample>> {
         if self.cache.is_none() {
-            self.cache = Some(crate::learning::cubesat::trajectory_table(
-                DEMO_SEED,
-                self.samples,
-            )?);
+            self.cache = Some(learned_table(self.samples)?);
         }
         Ok(self.cache.clone().unwrap_or_default())
     }
+}
+
+/// The learned table of `samples` samples, learned once per process: a campaign runs many
+/// trials in one process, and the table does not depend on the trial.
+fn learned_table(samples: usize) -> anyhow::Result<Vec<TrajectorySample>> {
+    static TABLES: Mutex<Vec<(usize, Vec<TrajectorySample>)>> = Mutex::new(Vec::new());
+    let mut tables = TABLES
+        .lock()
+        .map_err(|_| anyhow::anyhow!("the table cache was poisoned by a panic"))?;
+    if let Some((_, t)) = tables.iter().find(|(n, _)| *n == samples) {
+        return Ok(t.clone());
+    }
+    let t = crate::learning::cubesat::trajectory_table(DEMO_SEED, samples)?;
+    tables.push((samples, t.clone()));
+    Ok(t)
 }

@@ -24,8 +24,6 @@ use super::sources::{FileTrajectory, FileVision};
 pub(crate) fn run(opts: &mut RunOptions) -> anyhow::Result<RunReport> {
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
-    signal_hook::flag::register(signal_hook::consts::SIGINT, opts.stop.clone())?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, opts.stop.clone())?;
     if opts.vision_source.is_none()
         && let Some(p) = &opts.detections
     {

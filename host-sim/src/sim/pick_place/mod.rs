@@ -131,8 +131,6 @@ impl Default for PickPlaceOptions {
 pub(crate) fn run(opts: &mut PickPlaceOptions) -> anyhow::Result<PickPlaceReport> {
     let out = opts.run.out.clone();
     std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-    signal_hook::flag::register(signal_hook::consts::SIGINT, opts.run.stop.clone())?;
-    signal_hook::flag::register(signal_hook::consts::SIGTERM, opts.run.stop.clone())?;
     let default = match opts.guides {
         GuideSet::Default => Some(default_library(&out.join("default-guides"), opts)?),
         _ => None,
