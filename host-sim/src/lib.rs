@@ -19,6 +19,7 @@
     clippy::type_complexity
 )]
 
+pub mod campaign;
 #[cfg(feature = "fuzzing")]
 pub mod fuzzing;
 pub mod learning;

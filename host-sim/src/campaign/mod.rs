@@ -1,0 +1,3 @@
+//! Campaigns: many seeds of several conditions, their statistics and plots.
+
+pub mod stats;
