@@ -1,6 +1,10 @@
 //! The campaign statistics against an independent reference (scipy 1.17 / statsmodels / numpy,
-//! `tests/reference/gen_campaign_stats_refs.py`) and the bootstrap's properties.
+//! `tests/reference/gen_campaign_stats_refs.py`), the bootstrap's properties, and the plots
+//! written to files.
 
+use host_sim::campaign::plots::{
+    ConditionSeries, PairedSeries, PlotError, paired_differences, success_bars, time_box_strip,
+};
 use host_sim::campaign::stats::{
     self, Statistic, StatsError, WilcoxonMethod, bootstrap_ci, describe, hodges_lehmann,
     mcnemar_exact, normal_cdf, normal_quantile, paired_bootstrap, sign_test, wilcoxon_signed_rank,
@@ -272,4 +276,130 @@ fn paired_bootstrap_is_the_bootstrap_of_the_mean_difference() {
         paired_bootstrap(&[1.0, f64::NAN], 10, 0.9, 1),
         Err(StatsError::NonFinite { index: 1, .. })
     ));
+}
+
+// ------------------------------------------------------------------------------------------
+// Plots
+// ------------------------------------------------------------------------------------------
+
+fn conditions() -> Vec<ConditionSeries> {
+    let spec = [
+        ("baseline", 18u64, 20u64, 1u64),
+        ("guided", 20, 20, 2),
+        ("no-vision", 0, 20, 3),
+    ];
+    spec.iter()
+        .map(|&(name, k, n, seed)| {
+            let mut times = lognormal_sample(k as usize, seed);
+            if let Some(t) = times.first_mut() {
+                *t *= 3.0; // an outlier beyond the whiskers
+            }
+            ConditionSeries {
+                name: name.to_owned(),
+                times,
+                successes: k,
+                n,
+                ci: wilson(k, n, 0.95).unwrap(),
+            }
+        })
+        .collect()
+}
+
+fn read(path: &std::path::Path) -> String {
+    std::fs::read_to_string(path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn plots_write_svg_with_every_condition() {
+    let dir = tempfile::tempdir().unwrap();
+    let cs = conditions();
+
+    let p = dir.path().join("times.svg");
+    time_box_strip(&p, "Completion time per condition", &cs).unwrap();
+    let svg = read(&p);
+    assert!(
+        svg.starts_with("<svg") && svg.len() > 1000,
+        "{} bytes",
+        svg.len()
+    );
+    for c in &cs {
+        assert!(svg.contains(&c.name), "times.svg lacks {}", c.name);
+    }
+    assert!(svg.contains("<circle"), "points drawn");
+
+    let p = dir.path().join("success.svg");
+    success_bars(&p, "Success rate", &cs).unwrap();
+    let svg = read(&p);
+    for c in &cs {
+        assert!(svg.contains(&c.name), "success.svg lacks {}", c.name);
+    }
+    assert!(svg.contains("18/20") && svg.contains("0/20"));
+
+    let pairs = vec![
+        PairedSeries {
+            a: "guided".into(),
+            b: "baseline".into(),
+            diffs: lognormal_sample(18, 5).iter().map(|x| x - 21.0).collect(),
+        },
+        PairedSeries {
+            a: "shared-control".into(),
+            b: "teleop".into(),
+            diffs: vec![],
+        },
+    ];
+    let p = dir.path().join("paired.svg");
+    paired_differences(&p, "Per-seed differences", &pairs).unwrap();
+    let svg = read(&p);
+    for name in ["guided", "baseline", "shared-control", "teleop"] {
+        assert!(svg.contains(name), "paired.svg lacks {name}");
+    }
+}
+
+#[test]
+fn plots_refuse_bad_input_with_typed_errors() {
+    let dir = tempfile::tempdir().unwrap();
+    let p = dir.path().join("x.svg");
+    assert!(matches!(
+        time_box_strip(&p, "t", &[]),
+        Err(PlotError::Empty)
+    ));
+    assert!(matches!(success_bars(&p, "t", &[]), Err(PlotError::Empty)));
+    assert!(matches!(
+        paired_differences(&p, "t", &[]),
+        Err(PlotError::Empty)
+    ));
+
+    let mut cs = conditions();
+    cs[1].times[2] = f64::NAN;
+    assert!(matches!(
+        time_box_strip(&p, "t", &cs),
+        Err(PlotError::NonFinite { index: 2, .. })
+    ));
+    let mut cs = conditions();
+    cs[0].n = 0;
+    assert!(matches!(
+        success_bars(&p, "t", &cs),
+        Err(PlotError::BadCount { .. })
+    ));
+    let mut cs = conditions();
+    cs[2].ci.hi = f64::NAN;
+    assert!(matches!(
+        success_bars(&p, "t", &cs),
+        Err(PlotError::BadInterval { .. })
+    ));
+    let pairs = [PairedSeries {
+        a: "a".into(),
+        b: "b".into(),
+        diffs: vec![1.0, f64::INFINITY],
+    }];
+    assert!(matches!(
+        paired_differences(&p, "t", &pairs),
+        Err(PlotError::NonFinite { .. })
+    ));
+    // A directory that does not exist: plotters' error, typed, with the path.
+    let bad = dir.path().join("missing").join("x.svg");
+    match time_box_strip(&bad, "t", &conditions()) {
+        Err(PlotError::Draw { path, .. }) => assert_eq!(path, bad),
+        other => panic!("{other:?}"),
+    }
 }
