@@ -10,6 +10,7 @@
 //! | [`perception`] | synthetic camera, probabilistic connector detection, tracking | seed 000 §IV-A, Alg. 1 |
 //! | [`learning`] | demonstrations, DTW, GMM/GMR on manifolds, tables | seed 000 §V-A, seed 001 |
 //! | [`sim`] | emulated arms over CAN, operator, scenario runner, reports | seed 000 §III-A, §VI |
+//! | [`campaign`] | paired, resumable, sharded campaigns of trials and their statistics | seed 000 Table I, seed 001 §7 |
 
 // `!(x >= 0.0)` is the deliberate form that also rejects NaN; numeric code indexes by axis on
 // purpose; a few tuple-returning readers are clearer than one-off types.

@@ -2,7 +2,7 @@
 //! belongs to (`sim`, `perception`, `learning`); this file only dispatches.
 
 use clap::{Parser, Subcommand};
-use host_sim::{learning, perception, sim};
+use host_sim::{campaign, learning, perception, sim};
 
 /// The world around the virtual-fixture controller: run scenarios against the firmware over
 /// CAN, detect connectors in images, learn trajectory fixtures from demonstrations.
@@ -17,6 +17,8 @@ struct Cli {
 enum Command {
     /// Run a scenario against the firmware over CAN and write a report.
     Run(sim::cli::RunArgs),
+    /// Run a paired campaign: conditions × operator variants × seeds, resumable, sharded.
+    Campaign(campaign::cli::CampaignArgs),
     /// Detect connectors in a grayscale image (seed 000 Alg. 1).
     Detect(perception::cli::DetectArgs),
     /// Render the in-hand camera image of the CubeSat scene from a TCP pose.
@@ -37,6 +39,7 @@ fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let r = match cli.command {
         Command::Run(a) => sim::cli::run(a),
+        Command::Campaign(a) => campaign::cli::campaign(a),
         Command::Detect(a) => perception::cli::detect(a),
         Command::Render(a) => perception::cli::render_cmd(a),
         Command::Demos(a) => learning::cli::demos(a),
