@@ -210,6 +210,9 @@ pub fn campaign(args: CampaignArgs) -> anyhow::Result<()> {
         firmware: a.firmware.clone(),
         progress: !a.quiet,
     };
+    // The revision the trials run from: taken before they start, so that edits made while a
+    // long campaign runs do not change it.
+    let rev = git_rev();
     let t0 = Instant::now();
     let ran = runner::run(&settings, &stop);
     let (n, result) = match ran {
@@ -220,7 +223,7 @@ pub fn campaign(args: CampaignArgs) -> anyhow::Result<()> {
         &out,
         &RunLog {
             command: std::env::args().collect(),
-            git_rev: git_rev(),
+            git_rev: rev,
             shard: format!("{}/{}", a.shard.index, a.shard.count),
             jobs: a.jobs,
             ran: n,
