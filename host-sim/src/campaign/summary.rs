@@ -531,7 +531,12 @@ pub fn markdown(s: &CampaignSummary) -> String {
             ));
         }
         if !r.paired.is_empty() {
-            o.push_str("\n| paired (b − a) | seeds | success: only a / only b, McNemar p | time (failure = limit): median Δ, mean Δ [paired bootstrap 95 %], b faster | Wilcoxon signed-rank | both succeeded: n, median Δ, p |\n|---|---|---|---|---|---|\n");
+            let pp = s.spec.scenario == super::spec::Scenario::PickPlace;
+            o.push_str(&format!(
+                "\n| paired (b − a) | seeds | success: only a / only b, McNemar p | time (failure = limit): median Δ, mean Δ [paired bootstrap 95 %], b faster | Wilcoxon signed-rank | both succeeded: n, median Δ, p |{}\n|---|---|---|---|---|---|{}\n",
+                if pp { " collisions: mean Δ, Wilcoxon p |" } else { "" },
+                if pp { "---|" } else { "" }
+            ));
             for p in &r.paired {
                 o.push_str(&format!(
                     "| {} − {} | {} | {} / {}, p = {} | {:+.1} s, {:+.1} s [{:+.1}, {:+.1}], {}/{} | {} | {}, {}, {} |\n",
@@ -563,6 +568,18 @@ pub fn markdown(s: &CampaignSummary) -> String {
                         .as_ref()
                         .map_or_else(|| "–".into(), |t| format!("p = {}", p_text(t.p_two_sided))),
                 ));
+                if pp {
+                    o.pop();
+                    o.push_str(&format!(
+                        " {}, {} |\n",
+                        p.collisions_mean_diff
+                            .map_or_else(|| "–".into(), |d| format!("{d:+.2}")),
+                        p.collisions_test.as_ref().map_or_else(
+                            || "–".into(),
+                            |t| format!("p = {}", p_text(t.p_two_sided))
+                        )
+                    ));
+                }
             }
         }
         o.push('\n');
@@ -571,7 +588,8 @@ pub fn markdown(s: &CampaignSummary) -> String {
         let jobs = s.runs.iter().map(|r| r.jobs).max().unwrap_or(1);
         let cpus = s.runs.iter().map(|r| r.cpus).max().unwrap_or(1);
         o.push_str(&format!(
-            "Throughput: {t:.1} trials per minute ({jobs} workers, {cpus} CPUs)"
+            "Throughput: {t:.1} trials per minute ({jobs} worker{}, {cpus} CPUs)",
+            if jobs == 1 { "" } else { "s" }
         ));
         if let Some(r) = s.results.first() {
             let per: Vec<String> = r
