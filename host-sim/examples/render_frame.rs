@@ -25,7 +25,12 @@ fn main() {
     let frames: u32 = args.next().and_then(|a| a.parse().ok()).unwrap_or(1);
     let cfg = PerceptionConfig::default();
     // Connector tops are 0.206 m above the base.
-    let x_ee = tcp_for_camera(&cfg, Vector3::new(0.55, 0.0, 0.206 + height), 0.3, [0.0, 0.0]);
+    let x_ee = tcp_for_camera(
+        &cfg,
+        Vector3::new(0.55, 0.0, 0.206 + height),
+        0.3,
+        [0.0, 0.0],
+    );
     let mut rng = ChaCha8Rng::seed_from_u64(7);
     let mut hash = DefaultHasher::new();
     let t0 = Instant::now();
