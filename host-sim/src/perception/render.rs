@@ -22,7 +22,10 @@
 //! [`crate::scenario::cubesat::Connector::contact`] pose, so a rotated connector shows it at
 //! the other end.
 
-use image::{GrayImage, ImageBuffer, Luma};
+mod cast;
+mod sensor;
+
+use image::GrayImage;
 use nalgebra::{Point3, Vector2, Vector3};
 use rand::Rng;
 use rand_distr::StandardNormal;
@@ -30,8 +33,9 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use shared::Pose;
 
-use super::camera::{Camera, CameraPose};
+use super::camera::{Camera, CameraPose, Intrinsics};
 use crate::scenario::cubesat::{self, BOARD_CENTRE, BOARD_SIZE, CONNECTOR_SIZE, Connector};
+use cast::sample_pos;
 
 /// The dark mark on each connector's top face that breaks the rectangle's 180° symmetry.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -277,10 +281,261 @@ pub(crate) fn lighting_gain(s: &RenderSettings, t_s: f64) -> f64 {
     1.0 + s.gain_amplitude * (core::f64::consts::TAU * t_s / period).sin()
 }
 
+/// The scene as the ray caster sees it: connector footprints, the two planes, the light.
+struct Scene {
+    boxes: Vec<Box2>,
+    z_top: f64,
+    z_board: f64,
+    light: Vector3<f64>,
+    diffuse_top: f64,
+    ambient: f64,
+    albedo: Albedo,
+    mark: PolarityMark,
+    /// Centre of the mark along the connector's x axis (m).
+    mark_c: f64,
+    /// Length in the board plane, per unit of `light.xy`, of the ray from a board point to
+    /// the top plane towards the light.
+    rise: f64,
+}
+
+impl Scene {
+    fn new(settings: &RenderSettings) -> Self {
+        let z_top = BOARD_CENTRE[2] + cubesat::CONNECTOR_HEIGHT;
+        let z_board = BOARD_CENTRE[2];
+        let el = settings.light_elevation_deg.to_radians();
+        let az = settings.light_azimuth_deg.to_radians();
+        let light = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
+        Self {
+            boxes: cubesat::connectors().iter().map(Box2::from).collect(),
+            z_top,
+            z_board,
+            light,
+            diffuse_top: light.z.max(0.0),
+            ambient: settings.ambient,
+            albedo: settings.albedo,
+            mark: settings.mark,
+            mark_c: settings.mark.offset * CONNECTOR_SIZE[0],
+            rise: (z_top - z_board) / light.z.max(1e-3),
+        }
+    }
+
+    /// Irradiance-weighted albedo seen along the world ray `o + t·d`. Piecewise constant:
+    /// one value per surface (top face, mark, each wall side, lit or shadowed board, table,
+    /// nothing), changing only across [`Scene::edges`] and the horizon.
+    fn shade(&self, o: &Vector3<f64>, d: &Vector3<f64>) -> f64 {
+        let (a, mark, light) = (&self.albedo, &self.mark, &self.light);
+        if d.z > -1e-9 {
+            return 0.0; // looking up: nothing lit
+        }
+        let t_top = (self.z_top - o.z) / d.z;
+        let t_b = (self.z_board - o.z) / d.z;
+        if t_b <= 0.0 {
+            return 0.0;
+        }
+        let pb = Vector2::new(o.x + t_b * d.x, o.y + t_b * d.y);
+        if t_top > 0.0 {
+            let pt = Vector2::new(o.x + t_top * d.x, o.y + t_top * d.y);
+            for b in self.boxes.iter().filter(|b| b.may_touch(&pt, &pt)) {
+                let l = b.local(&pt);
+                if b.contains(&l) {
+                    let in_mark = (l.x - self.mark_c).abs() <= mark.size[0] / 2.0
+                        && l.y.abs() <= mark.size[1] / 2.0;
+                    let alb = if in_mark { a.mark } else { a.connector };
+                    return alb * (self.ambient + self.diffuse_top);
+                }
+            }
+            // Side walls: the ray between the two planes enters a footprint.
+            let mut best: Option<(f64, Vector2<f64>)> = None;
+            for b in self.boxes.iter().filter(|b| b.may_touch(&pt, &pb)) {
+                if let Some((s, side)) = b.clip(&b.local(&pt), &b.local(&pb))
+                    && side != usize::MAX
+                    && best.is_none_or(|(bs, _)| s < bs)
+                {
+                    best = Some((s, b.normal(side)));
+                }
+            }
+            if let Some((_, n)) = best {
+                let ndl = (n.x * light.x + n.y * light.y).max(0.0);
+                return a.wall * (self.ambient + ndl);
+            }
+        }
+        let on_board = (pb.x - BOARD_CENTRE[0]).abs() <= BOARD_SIZE[0] / 2.0
+            && (pb.y - BOARD_CENTRE[1]).abs() <= BOARD_SIZE[1] / 2.0;
+        if !on_board {
+            return a.table * (self.ambient + self.diffuse_top);
+        }
+        // Shadow: the ray from the board point to the light, up to the top plane.
+        let ps = Vector2::new(pb.x + self.rise * light.x, pb.y + self.rise * light.y);
+        let shadowed = self
+            .boxes
+            .iter()
+            .any(|b| b.may_touch(&pb, &ps) && b.clip(&b.local(&pb), &b.local(&ps)).is_some());
+        a.board * (self.ambient + if shadowed { 0.0 } else { self.diffuse_top })
+    }
+
+    /// Every world segment across which [`Scene::shade`] can change (besides the horizon):
+    /// per connector its 12 box edges, the mark's outline, and the shadow's outline on the
+    /// board (the footprint, the footprint moved by `−rise·light.xy`, and the four corner
+    /// sweeps between them); the board's outline.
+    fn edges(&self) -> Vec<[Vector3<f64>; 2]> {
+        let (zt, zb) = (self.z_top, self.z_board);
+        let at = |p: Vector2<f64>, z: f64| Vector3::new(p.x, p.y, z);
+        let shift = Vector2::new(-self.rise * self.light.x, -self.rise * self.light.y);
+        let mut e = Vec::with_capacity(self.boxes.len() * 24 + 4);
+        for b in &self.boxes {
+            let ay = Vector2::new(-b.ax.y, b.ax.x);
+            let rect = |cx: f64, hx: f64, hy: f64| {
+                [(1.0, 1.0), (-1.0, 1.0), (-1.0, -1.0), (1.0, -1.0)]
+                    .map(|(sx, sy): (f64, f64)| b.c + b.ax * (cx + sx * hx) + ay * (sy * hy))
+            };
+            let q = rect(0.0, b.half[0], b.half[1]);
+            let m = rect(
+                self.mark_c,
+                self.mark.size[0] / 2.0,
+                self.mark.size[1] / 2.0,
+            );
+            for n in 0..4 {
+                let (p0, p1) = (q[n], q[(n + 1) % 4]);
+                e.push([at(p0, zt), at(p1, zt)]);
+                e.push([at(p0, zb), at(p1, zb)]);
+                e.push([at(p0, zb), at(p0, zt)]);
+                e.push([at(m[n], zt), at(m[(n + 1) % 4], zt)]);
+                e.push([at(p0 + shift, zb), at(p1 + shift, zb)]);
+                e.push([at(p0, zb), at(p0 + shift, zb)]);
+            }
+        }
+        let (hx, hy) = (BOARD_SIZE[0] / 2.0, BOARD_SIZE[1] / 2.0);
+        let c = Vector2::new(BOARD_CENTRE[0], BOARD_CENTRE[1]);
+        let q = [(hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)].map(|(x, y)| c + Vector2::new(x, y));
+        for n in 0..4 {
+            e.push([at(q[n], zb), at(q[(n + 1) % 4], zb)]);
+        }
+        e
+    }
+}
+
+/// Sum of the `ss²` samples of pixel `(i, j)`, each shaded: the first renderer's loop.
+fn trace_pixel(
+    scene: &Scene,
+    k: &Intrinsics,
+    cp: &CameraPose,
+    (i, j): (usize, usize),
+    ss: usize,
+    inv: f64,
+) -> f64 {
+    let mut acc = 0.0;
+    for sj in 0..ss {
+        for si in 0..ss {
+            let u = sample_pos(i, si, inv);
+            let v = sample_pos(j, sj, inv);
+            let d = cp.rotation * k.ray(u, v);
+            acc += scene.shade(&cp.position, &d);
+        }
+    }
+    acc
+}
+
+/// Radiance per pixel before the optics (DN): `supersample²` shaded samples averaged, times
+/// exposure, gain and vignetting; then `blur`'s horizontal pass on each row. Shades only the
+/// samples near an edge when it can ([`cast`]), every sample otherwise; both give the same
+/// bits.
+fn radiance(
+    scene: &Scene,
+    k: &Intrinsics,
+    cp: &CameraPose,
+    settings: &RenderSettings,
+    scale: f64,
+    blur: Option<&sensor::Blur>,
+) -> Vec<f32> {
+    let (w, h) = (k.width as usize, k.height as usize);
+    let ss = settings.supersample.max(1) as usize;
+    let inv = 1.0 / ss as f64;
+    let r_max2 = (k.cx.max(w as f64 - k.cx)).powi(2) + (k.cy.max(h as f64 - k.cy)).powi(2);
+    let dx2: Vec<f64> = (0..w).map(|i| (i as f64 - k.cx).powi(2)).collect();
+    let vignetting = settings.vignetting;
+    // Pixel value from its sample sum `acc` (a copy of the constants: keeps the loops below
+    // free of loads that might alias the row, so that they vectorise).
+    let finish = move |acc: f64, dx2: f64, dy2: f64| {
+        let r2 = dx2 + dy2;
+        let vig = 1.0 - vignetting * r2 / r_max2;
+        (acc * inv * inv * scale * vig) as f32
+    };
+    let mut buf = vec![0.0f32; w * h];
+    if w == 0 {
+        return buf;
+    }
+    let marks = cast::Marks::new(scene, k, cp, ss);
+    let ws = w * ss;
+    let us: Vec<f64> = (0..ws).map(|a| sample_pos(a / ss, a % ss, inv)).collect();
+    // Blocks of rows in parallel (no randomness here: the image does not depend on the
+    // thread count). Scratch: the sample values of one pixel row, the previous sample row's
+    // runs, this row's, the blur's padded row.
+    let scratch = || {
+        let planes = vec![0.0f64; ss * ws];
+        (planes, vec![0.0f64; w], Vec::new(), Vec::new(), Vec::new())
+    };
+    buf.par_chunks_mut(w * cast::BLOCK_ROWS)
+        .enumerate()
+        .for_each_init(scratch, |(planes, acc, prev, cur, pad), (blk, rows)| {
+            prev.clear();
+            for (jj, row) in rows.chunks_mut(w).enumerate() {
+                let j = blk * cast::BLOCK_ROWS + jj;
+                let dy2 = (j as f64 - k.cy).powi(2);
+                match &marks {
+                    Some(m) => {
+                        // One plane of w values per sample (sj, si), in the first renderer's
+                        // accumulation order: rows of samples, then columns.
+                        for (sj, out) in planes.chunks_mut(ws).enumerate() {
+                            let v = sample_pos(j, sj, inv);
+                            m.sample_row(scene, k, cp, &us, j * ss + sj, v, prev, cur, out);
+                        }
+                        if ss == 2 {
+                            // Indexed over equal-length slices: this vectorises.
+                            let (p0, rest) = planes.split_at(w);
+                            let (p1, rest) = rest.split_at(w);
+                            let (p2, p3) = rest.split_at(w);
+                            let (p1, p2, p3, dx2) = (&p1[..w], &p2[..w], &p3[..w], &dx2[..w]);
+                            let row = &mut row[..w];
+                            for i in 0..w {
+                                let acc = 0.0 + p0[i] + p1[i] + p2[i] + p3[i];
+                                row[i] = finish(acc, dx2[i], dy2);
+                            }
+                        } else {
+                            acc.fill(0.0);
+                            for p in planes.chunks_exact(w) {
+                                for (a, &v) in acc.iter_mut().zip(p) {
+                                    *a += v;
+                                }
+                            }
+                            for ((px, &a), &dx2) in row.iter_mut().zip(&*acc).zip(&dx2) {
+                                *px = finish(a, dx2, dy2);
+                            }
+                        }
+                    }
+                    None => {
+                        for (i, (px, &dx2)) in row.iter_mut().zip(&dx2).enumerate() {
+                            *px = finish(trace_pixel(scene, k, cp, (i, j), ss, inv), dx2, dy2);
+                        }
+                    }
+                }
+                if let Some(b) = blur {
+                    b.horizontal(row, pad);
+                }
+            }
+        });
+    buf
+}
+
 /// Renders the 8-bit grayscale image the camera `cam` on the TCP pose `x_ee` sees at time
 /// `t_s` (drives the lighting drift), with noise from `rng`, and the ground truth.
 ///
 /// Never fails: a camera looking away from the board sees the table (or darkness).
+///
+/// Cost: the ray caster shades only the samples near a projected edge ([`cast`]), the blur
+/// and the sensor model vectorise ([`sensor`]); the image is bit-identical to shading every
+/// sample, blurring with imageproc and adding noise pixel by pixel (`render_reference`, tests).
+/// With more than one rayon thread the noise is drawn on the calling thread while the pool
+/// ray-casts (the draws do not depend on the image).
 pub fn render<R: Rng>(
     cam: &Camera,
     settings: &RenderSettings,
@@ -293,97 +548,71 @@ pub fn render<R: Rng>(
     let (w, h) = (k.width, k.height);
     let flicker: f64 = rng.sample::<f64, _>(StandardNormal) * settings.flicker_sigma;
     let gain = (lighting_gain(settings, t_s) + flicker).max(0.0);
-
-    let boxes: Vec<Box2> = cubesat::connectors().iter().map(Box2::from).collect();
-    let z_top = BOARD_CENTRE[2] + cubesat::CONNECTOR_HEIGHT;
-    let z_board = BOARD_CENTRE[2];
-    let el = settings.light_elevation_deg.to_radians();
-    let az = settings.light_azimuth_deg.to_radians();
-    let light = Vector3::new(el.cos() * az.cos(), el.cos() * az.sin(), el.sin());
-    let diffuse_top = light.z.max(0.0);
-    let a = &settings.albedo;
-    let mark = settings.mark;
-    let mark_c = mark.offset * CONNECTOR_SIZE[0];
-
-    // Irradiance-weighted albedo seen along one world ray.
-    let shade = |o: &Vector3<f64>, d: &Vector3<f64>| -> f64 {
-        if d.z > -1e-9 {
-            return 0.0; // looking up: nothing lit
-        }
-        let t_top = (z_top - o.z) / d.z;
-        let t_b = (z_board - o.z) / d.z;
-        if t_b <= 0.0 {
-            return 0.0;
-        }
-        let pb = Vector2::new(o.x + t_b * d.x, o.y + t_b * d.y);
-        if t_top > 0.0 {
-            let pt = Vector2::new(o.x + t_top * d.x, o.y + t_top * d.y);
-            for b in boxes.iter().filter(|b| b.may_touch(&pt, &pt)) {
-                let l = b.local(&pt);
-                if b.contains(&l) {
-                    let in_mark = (l.x - mark_c).abs() <= mark.size[0] / 2.0
-                        && l.y.abs() <= mark.size[1] / 2.0;
-                    let alb = if in_mark { a.mark } else { a.connector };
-                    return alb * (settings.ambient + diffuse_top);
-                }
-            }
-            // Side walls: the ray between the two planes enters a footprint.
-            let mut best: Option<(f64, Vector2<f64>)> = None;
-            for b in boxes.iter().filter(|b| b.may_touch(&pt, &pb)) {
-                if let Some((s, side)) = b.clip(&b.local(&pt), &b.local(&pb))
-                    && side != usize::MAX
-                    && best.is_none_or(|(bs, _)| s < bs)
-                {
-                    best = Some((s, b.normal(side)));
-                }
-            }
-            if let Some((_, n)) = best {
-                let ndl = (n.x * light.x + n.y * light.y).max(0.0);
-                return a.wall * (settings.ambient + ndl);
-            }
-        }
-        let on_board = (pb.x - BOARD_CENTRE[0]).abs() <= BOARD_SIZE[0] / 2.0
-            && (pb.y - BOARD_CENTRE[1]).abs() <= BOARD_SIZE[1] / 2.0;
-        if !on_board {
-            return a.table * (settings.ambient + diffuse_top);
-        }
-        // Shadow: the ray from the board point to the light, up to the top plane.
-        let rise = (z_top - z_board) / light.z.max(1e-3);
-        let ps = Vector2::new(pb.x + rise * light.x, pb.y + rise * light.y);
-        let shadowed = boxes
-            .iter()
-            .any(|b| b.may_touch(&pb, &ps) && b.clip(&b.local(&pb), &b.local(&ps)).is_some());
-        a.board * (settings.ambient + if shadowed { 0.0 } else { diffuse_top })
+    let scene = Scene::new(settings);
+    let scale = settings.exposure * gain;
+    let blur = if settings.blur_sigma_px > 0.0 {
+        sensor::Blur::new(settings.blur_sigma_px as f32)
+    } else {
+        None
     };
+    let optics = || radiance(&scene, k, &cp, settings, scale, blur.as_ref());
+    let n = w as usize * h as usize;
+    let (radiance, normals) = if rayon::current_num_threads() > 1 {
+        let mut radiance = Vec::new();
+        let normals = rayon::in_place_scope(|s| {
+            s.spawn(|_| radiance = optics());
+            sensor::draw_normals(rng, n)
+        });
+        (radiance, normals)
+    } else {
+        (optics(), sensor::draw_normals(rng, n))
+    };
+    let px = sensor::develop(
+        &radiance,
+        &normals,
+        w as usize,
+        blur.as_ref(),
+        settings.read_noise_dn,
+        settings.shot_noise_per_dn,
+    );
+    // The buffer has exactly w·h pixels; the fallback is unreachable.
+    let img = GrayImage::from_raw(w, h, px).unwrap_or_else(|| GrayImage::new(w, h));
+    (img, truth(cam, &cp, gain))
+}
 
-    let ss = settings.supersample.max(1);
+/// The first renderer, kept as the reference of the tests: every sample shaded, imageproc's
+/// blur, noise pixel by pixel.
+#[cfg(test)]
+pub(crate) fn render_reference<R: Rng>(
+    cam: &Camera,
+    settings: &RenderSettings,
+    x_ee: &Pose<f64>,
+    t_s: f64,
+    rng: &mut R,
+) -> (GrayImage, RenderTruth) {
+    use image::{ImageBuffer, Luma};
+    let k = &cam.intrinsics;
+    let cp = cam.world_pose(x_ee);
+    let (w, h) = (k.width, k.height);
+    let flicker: f64 = rng.sample::<f64, _>(StandardNormal) * settings.flicker_sigma;
+    let gain = (lighting_gain(settings, t_s) + flicker).max(0.0);
+    let scene = Scene::new(settings);
+    let ss = settings.supersample.max(1) as usize;
     let inv = 1.0 / ss as f64;
     let r_max2 = (k.cx.max(w as f64 - k.cx)).powi(2) + (k.cy.max(h as f64 - k.cy)).powi(2);
     let scale = settings.exposure * gain;
-    // Rows in parallel (no randomness here: the image does not depend on the thread count).
     let mut buf = vec![0.0f32; w as usize * h as usize];
     buf.par_chunks_mut(w.max(1) as usize)
         .enumerate()
         .for_each(|(j, row)| {
             for (i, px) in row.iter_mut().enumerate() {
-                let mut acc = 0.0;
-                for sj in 0..ss {
-                    for si in 0..ss {
-                        let u = i as f64 - 0.5 + (si as f64 + 0.5) * inv;
-                        let v = j as f64 - 0.5 + (sj as f64 + 0.5) * inv;
-                        let d = cp.rotation * k.ray(u, v);
-                        acc += shade(&cp.position, &d);
-                    }
-                }
+                let acc = trace_pixel(&scene, k, &cp, (i, j), ss, inv);
                 let r2 = (i as f64 - k.cx).powi(2) + (j as f64 - k.cy).powi(2);
                 let vig = 1.0 - settings.vignetting * r2 / r_max2;
                 *px = (acc * inv * inv * scale * vig) as f32;
             }
         });
-    let Some(mut radiance) = ImageBuffer::<Luma<f32>, Vec<f32>>::from_raw(w, h, buf) else {
-        // Unreachable: the buffer has exactly w·h pixels.
-        return (GrayImage::new(w, h), truth(cam, &cp, gain));
-    };
+    let mut radiance = ImageBuffer::<Luma<f32>, Vec<f32>>::from_raw(w, h, buf).unwrap();
     if settings.blur_sigma_px > 0.0 {
         radiance = imageproc::filter::gaussian_blur_f32(&radiance, settings.blur_sigma_px as f32);
     }
@@ -444,6 +673,8 @@ fn truth(cam: &Camera, cp: &CameraPose, gain: f64) -> RenderTruth {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use cast::MISSED_EDGES;
+    use core::f64::consts::FRAC_PI_2;
     use rand::SeedableRng;
     use rand_chacha::ChaCha8Rng;
 
@@ -455,6 +686,404 @@ mod tests {
         // mount is (0.03, 0, -0.10) in a TCP frame whose x is world x and z is world −z.
         let p = Vector3::new(x - cam.mount.position.x, y, top + h + cam.mount.position.z);
         Pose::new(p, cubesat::tcp_down())
+    }
+
+    /// TCP pose with the camera centre at `p`, yaw `yaw` about the vertical and a
+    /// world-frame tilt rotation vector `(tx, ty, 0)` (as `eval::tcp_for_camera`).
+    fn camera_at(cam: &Camera, p: [f64; 3], yaw: f64, tilt: [f64; 2]) -> Pose<f64> {
+        use nalgebra::UnitQuaternion;
+        let r_tilt = UnitQuaternion::from_scaled_axis(Vector3::new(tilt[0], tilt[1], 0.0));
+        let r_cam =
+            r_tilt * UnitQuaternion::from_axis_angle(&Vector3::z_axis(), yaw) * cubesat::tcp_down();
+        let r_ee = r_cam * cam.mount.orientation.inverse();
+        Pose::new(Vector3::from(p) - r_ee * cam.mount.position, r_ee)
+    }
+
+    /// The fast renderer against the first one (every sample shaded, imageproc's blur, noise
+    /// pixel by pixel): byte-equal images, equal truth and rng state, over poses near and far,
+    /// tilted up to beyond the horizon, over board edges and corners, off the board, below
+    /// the connector tops (fallback), and other lights, settings and cameras.
+    #[test]
+    fn fast_render_is_bit_identical_to_full_ray_casting() {
+        let top = BOARD_CENTRE[2] + cubesat::CONNECTOR_HEIGHT;
+        let [bx, by, _] = BOARD_CENTRE;
+        let a = cubesat::connectors()[0].centre;
+        let small = Camera {
+            intrinsics: Intrinsics {
+                width: 203,
+                height: 151,
+                fx: 260.0,
+                fy: 250.0,
+                cx: 90.3,
+                cy: 80.0,
+            },
+            ..Camera::default()
+        };
+        let wide = Camera {
+            intrinsics: Intrinsics {
+                width: 160,
+                height: 120,
+                fx: 40.0,
+                fy: 40.0,
+                cx: 79.5,
+                cy: 59.5,
+            },
+            ..Camera::default()
+        };
+        let d = RenderSettings::default();
+        let light = |az: f64, el: f64| RenderSettings {
+            light_azimuth_deg: az,
+            light_elevation_deg: el,
+            ..d
+        };
+        // (name, camera, settings, camera centre, yaw, tilt, fast path expected)
+        type Case = (
+            &'static str,
+            Camera,
+            RenderSettings,
+            [f64; 3],
+            f64,
+            [f64; 2],
+            bool,
+        );
+        let full = Camera::default();
+        let cases: Vec<Case> = vec![
+            (
+                "bench 20 cm",
+                full,
+                d,
+                [bx, by, top + 0.2],
+                0.3,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "straight down",
+                full,
+                d,
+                [bx, by, top + 0.15],
+                0.0,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "quarter turn",
+                full,
+                d,
+                [bx + 0.01, by, top + 0.12],
+                FRAC_PI_2,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "near 8 cm",
+                full,
+                d,
+                [bx - 0.02, by + 0.01, top + 0.08],
+                -0.4,
+                [0.02, -0.03],
+                true,
+            ),
+            (
+                "near 3 cm",
+                full,
+                d,
+                [a[0], a[1], top + 0.03],
+                1.1,
+                [0.05, 0.0],
+                true,
+            ),
+            (
+                "over a corner 1 cm",
+                full,
+                d,
+                [a[0] - 0.01, a[1] + 0.003, top + 0.01],
+                0.0,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "0.3 mm above a top",
+                full,
+                d,
+                [a[0] + 0.002, a[1], top + 3e-4],
+                0.2,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "far 35 cm",
+                full,
+                d,
+                [bx, by - 0.01, top + 0.35],
+                2.0,
+                [0.03, 0.01],
+                true,
+            ),
+            (
+                "far 1.5 m",
+                full,
+                d,
+                [bx, by, top + 1.5],
+                -2.5,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "tilted 0.4",
+                full,
+                d,
+                [bx - 0.05, by, top + 0.15],
+                0.7,
+                [0.4, -0.1],
+                true,
+            ),
+            (
+                "horizon in view",
+                full,
+                d,
+                [bx, by - 0.1, top + 0.05],
+                0.0,
+                [1.2, 0.0],
+                true,
+            ),
+            (
+                "horizontal",
+                full,
+                d,
+                [bx - 0.12, by, top + 0.02],
+                0.5,
+                [0.0, FRAC_PI_2],
+                true,
+            ),
+            (
+                "looking up",
+                full,
+                d,
+                [bx, by, top + 0.1],
+                0.0,
+                [2.4, 0.3],
+                true,
+            ),
+            (
+                "board edge cut",
+                full,
+                d,
+                [bx + 0.045, by - 0.04, top + 0.1],
+                0.9,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "board corner",
+                full,
+                d,
+                [bx - 0.05, by + 0.05, top + 0.06],
+                -1.3,
+                [0.1, 0.1],
+                true,
+            ),
+            (
+                "board partly out",
+                full,
+                d,
+                [bx + 0.09, by, top + 0.2],
+                0.0,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "off the board",
+                full,
+                d,
+                [bx + 0.3, by + 0.2, top + 0.1],
+                0.4,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "between the planes",
+                full,
+                d,
+                [a[0] + 0.015, a[1], top - 0.002],
+                0.0,
+                [0.0, 0.0],
+                false,
+            ),
+            (
+                "5 µm above a top",
+                full,
+                d,
+                [a[0], a[1], top + 5e-6],
+                0.0,
+                [0.0, 0.0],
+                false,
+            ),
+            (
+                "light from +y",
+                full,
+                light(90.0, 40.0),
+                [bx, by, top + 0.1],
+                0.2,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "low light",
+                full,
+                light(200.0, 8.0),
+                [bx, by, top + 0.18],
+                -0.2,
+                [0.05, 0.0],
+                true,
+            ),
+            (
+                "light overhead",
+                full,
+                light(0.0, 90.0),
+                [bx, by, top + 0.1],
+                0.0,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "light below",
+                full,
+                light(45.0, -5.0),
+                [bx, by, top + 0.1],
+                0.0,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "light along x",
+                full,
+                light(0.0, 30.0),
+                [bx, by, top + 0.1],
+                0.0,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "ss 1, no blur",
+                full,
+                RenderSettings {
+                    supersample: 1,
+                    blur_sigma_px: 0.0,
+                    ..d
+                },
+                [bx, by, top + 0.1],
+                0.3,
+                [0.0, 0.0],
+                true,
+            ),
+            (
+                "ss 3, blur 2, no vignetting",
+                small,
+                RenderSettings {
+                    supersample: 3,
+                    blur_sigma_px: 2.0,
+                    vignetting: 0.0,
+                    ..d
+                },
+                [bx, by, top + 0.12],
+                -0.8,
+                [0.1, 0.0],
+                true,
+            ),
+            (
+                "small camera",
+                small,
+                d,
+                [bx + 0.02, by, top + 0.07],
+                0.1,
+                [0.0, 0.05],
+                true,
+            ),
+            (
+                "wide angle",
+                wide,
+                d,
+                [bx, by, top + 0.03],
+                0.6,
+                [0.3, 0.0],
+                true,
+            ),
+            (
+                "wide angle, horizon",
+                wide,
+                d,
+                [bx, by, top + 0.05],
+                0.0,
+                [1.0, 0.0],
+                true,
+            ),
+        ];
+        MISSED_EDGES.store(0, std::sync::atomic::Ordering::Relaxed);
+        for (n, (name, cam, s, p, yaw, tilt, fast)) in cases.into_iter().enumerate() {
+            let x_ee = camera_at(&cam, p, yaw, tilt);
+            let cp = cam.world_pose(&x_ee);
+            let ss = s.supersample.max(1) as usize;
+            let marks = cast::Marks::new(&Scene::new(&s), &cam.intrinsics, &cp, ss);
+            assert_eq!(marks.is_some(), fast, "{name}: fast path");
+            let samples = (cam.intrinsics.width * cam.intrinsics.height) as usize * ss * ss;
+            let marked = marks.map_or(samples, |m| m.marked());
+            let mut r1 = ChaCha8Rng::seed_from_u64(100 + n as u64);
+            let mut r2 = r1.clone();
+            let (img, truth) = render(&cam, &s, &x_ee, 0.4 * n as f64, &mut r1);
+            let (want, want_truth) = render_reference(&cam, &s, &x_ee, 0.4 * n as f64, &mut r2);
+            let diff = img
+                .pixels()
+                .zip(want.pixels())
+                .filter(|(a, b)| a != b)
+                .count();
+            println!(
+                "{name}: {:.2} % of the samples near an edge, {diff} pixels differ",
+                100.0 * marked as f64 / samples as f64
+            );
+            assert_eq!(diff, 0, "{name}");
+            assert_eq!(truth, want_truth, "{name}");
+            assert_eq!(r1.get_word_pos(), r2.get_word_pos(), "{name}: rng state");
+        }
+        assert_eq!(MISSED_EDGES.load(std::sync::atomic::Ordering::Relaxed), 0);
+    }
+
+    /// Random poses over the board (heights 5–40 cm, any yaw, tilts up to ~0.5 rad).
+    #[test]
+    fn fast_render_is_bit_identical_on_random_poses() {
+        let cam = Camera {
+            intrinsics: Intrinsics {
+                width: 320,
+                height: 240,
+                fx: 300.0,
+                fy: 300.0,
+                cx: 159.5,
+                cy: 119.5,
+            },
+            ..Camera::default()
+        };
+        let top = BOARD_CENTRE[2] + cubesat::CONNECTOR_HEIGHT;
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        for n in 0..24 {
+            let p = [
+                BOARD_CENTRE[0] + rng.gen_range(-0.07..0.07),
+                BOARD_CENTRE[1] + rng.gen_range(-0.07..0.07),
+                top + rng.gen_range(0.05..0.4),
+            ];
+            let yaw = rng.gen_range(-3.2..3.2);
+            let tilt = [rng.gen_range(-0.5..0.5), rng.gen_range(-0.5..0.5)];
+            let s = RenderSettings {
+                light_azimuth_deg: rng.gen_range(0.0..360.0),
+                light_elevation_deg: rng.gen_range(20.0..85.0),
+                ..Default::default()
+            };
+            let x_ee = camera_at(&cam, p, yaw, tilt);
+            let mut r1 = ChaCha8Rng::seed_from_u64(n);
+            let mut r2 = r1.clone();
+            let (img, _) = render(&cam, &s, &x_ee, 0.0, &mut r1);
+            let (want, _) = render_reference(&cam, &s, &x_ee, 0.0, &mut r2);
+            assert!(img == want, "pose {n}: {p:?} yaw {yaw} tilt {tilt:?}");
+        }
     }
 
     #[test]
