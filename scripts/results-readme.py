@@ -8,9 +8,10 @@ The README marks each generated block:
     <!-- /results -->
 
 Kinds: `table FOLDER VARIANT LIMIT` (the section of the campaign's own summary.md),
+`paper FOLDER VARIANT LIMIT` (seed 000's Table I beside this simulator's figures),
 `variants FOLDER LIMIT` (one row per operator variant: success and median time per condition,
 and whether the ranking of the baseline holds), `provenance FOLDER` (command, git revision,
-trials, throughput).
+trials, throughput), `file PATH` (a committed text output, verbatim).
 
     python3 scripts/results-readme.py            # rewrite README.md
     python3 scripts/results-readme.py --check    # exit 1 if README.md is not up to date
@@ -101,12 +102,39 @@ def provenance(folder):
     return "\n".join(lines) + "\n"
 
 
+# Seed 000 Table I (15 participants, 3 trials each; "in brackets: variance" as printed) and §VI-C.
+PAPER = {
+    "none": "not possible without fixtures (§VI-C)",
+    "vision": "29.0 (18.8) — Prob. Visual-Serv. (IV)",
+    "multimodal": "27.8 (18.1) — Prob. Multi-Mod. (V)",
+}
+
+
+def paper(folder, variant, limit):
+    s = summary(folder)
+    r = next(r for r in s["results"]
+             if r["variant"] == variant and abs(r["limit_s"] - float(limit)) < 1e-9)
+    out = ["| condition | seed 000 Table I: manip. time (s) | this simulator: success | "
+           "manip. time of successes (s): mean (sd), median |", "|---|---|---|---|"]
+    for c in r["conditions"]:
+        t = c["time"]
+        ours = (f"{t['mean']:.1f} ({t['sd']:.1f}), {t['median']:.1f}" if t and t["sd"] is not None
+                else "–")
+        out.append(f"| {c['condition']} | {PAPER.get(c['condition'], '–')} | "
+                   f"{c['successes']}/{c['n']} ({100 * c['rate']:.1f} %) | {ours} |")
+    return "\n".join(out) + "\n"
+
+
 def render(spec):
     kind, *args = spec.split()
     if kind == "table":
         return section(*args)
     if kind == "variants":
         return variants(*args)
+    if kind == "file":
+        return "```text\n" + (ROOT / args[0]).read_text().rstrip("\n") + "\n```\n"
+    if kind == "paper":
+        return paper(*args)
     if kind == "provenance":
         return provenance(*args)
     raise SystemExit(f"unknown results block {spec!r}")
