@@ -343,9 +343,11 @@ pub fn write(
     let plot = |e: plots::PlotError| CampaignError::Spec(format!("plot: {e}"));
     for r in &s.results {
         let tag = format!("{}-{}s", r.variant.name(), r.limit_s);
+        // A shard may hold no trial of a condition: it is left out of the shard's plots.
         let series: Vec<ConditionSeries> = r
             .conditions
             .iter()
+            .filter(|c| c.n > 0)
             .map(|c| ConditionSeries {
                 name: c.condition.clone(),
                 times: records
@@ -359,6 +361,9 @@ pub fn write(
             })
             .collect();
         let title = format!("{} operator, {} s limit", r.variant.name(), r.limit_s);
+        if series.is_empty() {
+            continue;
+        }
         plots::time_box_strip(&dir.join(format!("time-{tag}.svg")), &title, &series)
             .map_err(plot)?;
         plots::success_bars(&dir.join(format!("success-{tag}.svg")), &title, &series)
