@@ -21,6 +21,24 @@
 //! sits at `+mark_offset·L` along the connector's own x axis, which is the x axis of its
 //! [`crate::scenario::cubesat::Connector::contact`] pose, so a rotated connector shows it at
 //! the other end.
+//!
+//! ## Cost
+//!
+//! At 30 Hz the camera dominated a simulated trial, so the renderer does only the work whose
+//! result it cannot know in advance, and its image stays **bit-identical** to shading every
+//! sample (the first renderer, `render_reference` in the tests, compared byte for byte on
+//! many poses). Detections, the accuracy tables and every trial outcome are unchanged.
+//!
+//! - The shade is piecewise constant (flat albedos, one irradiance per surface; vignetting
+//!   is applied after), and the camera is a pinhole without distortion, so regions of equal
+//!   shade are bounded by the projections of a few hundred 3D segments and the horizon.
+//!   [`cast`] shades only the samples near one of them (about 1–2 % at 8–35 cm) and gives
+//!   every other run of samples one value; the sums per pixel are formed in the same order
+//!   as before. A camera at or below the connector tops falls back to shading every sample.
+//! - [`sensor`] re-does imageproc's Gaussian blur and the per-pixel noise loop with the same
+//!   float operations in the same order, in loops that vectorise; the normals are drawn in
+//!   the same order from the caller's rng, on the calling thread while the pool ray-casts
+//!   when there is more than one rayon thread.
 
 mod cast;
 mod sensor;
@@ -465,7 +483,9 @@ fn radiance(
         return buf;
     }
     let marks = cast::Marks::new(scene, k, cp, ss);
-    let ws = w * ss;
+    // Sample columns and their u, and per task the sample values of a pixel row: only for
+    // the fast path.
+    let ws = if marks.is_some() { w * ss } else { 0 };
     let us: Vec<f64> = (0..ws).map(|a| sample_pos(a / ss, a % ss, inv)).collect();
     // Blocks of rows in parallel (no randomness here: the image does not depend on the
     // thread count). Scratch: the sample values of one pixel row, the previous sample row's
@@ -730,6 +750,17 @@ mod tests {
             },
             ..Camera::default()
         };
+        let tiny = Camera {
+            intrinsics: Intrinsics {
+                width: 40,
+                height: 30,
+                fx: 40.0,
+                fy: 40.0,
+                cx: 19.5,
+                cy: 14.5,
+            },
+            ..Camera::default()
+        };
         let d = RenderSettings::default();
         let light = |az: f64, el: f64| RenderSettings {
             light_azimuth_deg: az,
@@ -990,6 +1021,18 @@ mod tests {
                 -0.8,
                 [0.1, 0.0],
                 true,
+            ),
+            (
+                "ss 9 (fallback)",
+                tiny,
+                RenderSettings {
+                    supersample: 9,
+                    ..d
+                },
+                [bx, by, top + 0.1],
+                0.3,
+                [0.0, 0.0],
+                false,
             ),
             (
                 "small camera",

@@ -109,7 +109,7 @@ impl Frustum {
 impl Marks {
     /// Marks the samples near every edge of `scene` and near the horizon; `None` when the
     /// fast path does not apply (camera at or below the connector tops, a non-finite pose,
-    /// a field of view close to 180°): then every sample is shaded.
+    /// a field of view close to 180°, `ss > 8`): then every sample is shaded.
     pub(super) fn new(scene: &Scene, k: &Intrinsics, cp: &CameraPose, ss: usize) -> Option<Self> {
         let (w, h) = (k.width as usize, k.height as usize);
         let finite = cp
@@ -117,7 +117,10 @@ impl Marks {
             .iter()
             .chain(cp.rotation.iter())
             .all(|v| v.is_finite());
-        if !finite || !(cp.position.z - scene.z_top > MIN_CLEARANCE_M) || w == 0 || h == 0 {
+        // More than 8×8 samples per pixel: the per-row sample planes (ss²·width values)
+        // would outgrow the cost they save.
+        if !finite || !(cp.position.z - scene.z_top > MIN_CLEARANCE_M) || w == 0 || h == 0 || ss > 8
+        {
             return None;
         }
         let fr = Frustum {
